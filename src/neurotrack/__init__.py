@@ -1,0 +1,37 @@
+"""neurotrack: trajectory-tracking control and state estimation for differential-drive robots.
+
+The public names, listed once here::
+
+    from neurotrack import load_scenario, simulate
+    scenario = load_scenario("report", overrides={"sim.duration": 5.0})
+    result = simulate(scenario)
+    result.metrics(), result.to_pandas()
+"""
+
+from neurotrack.result import COLUMNS, Result, load_run, write_run
+from neurotrack.scenario import (
+    Scenario,
+    ScenarioError,
+    StabilityWarning,
+    load_scenario,
+    preset_names,
+    scenario_to_toml,
+)
+from neurotrack.simulate import SimulationError, simulate
+
+__all__ = [
+    "COLUMNS",
+    "Result",
+    "Scenario",
+    "ScenarioError",
+    "SimulationError",
+    "StabilityWarning",
+    "load_run",
+    "load_scenario",
+    "preset_names",
+    "scenario_to_toml",
+    "simulate",
+    "write_run",
+]
+
+__version__ = "0.1.0"

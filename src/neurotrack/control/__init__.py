@@ -1,0 +1,1 @@
+"""Tracking error, kinematic laws (conventional and bioinspired backstepping) and torque law."""

@@ -1,0 +1,172 @@
+"""Frozen parameter records handed to the compiled kernels.
+
+Every record is a :class:`typing.NamedTuple`: immutable, cheap to build, and passed
+straight into numba-compiled functions, which read the fields by name.  Derived values
+are Python properties (numba sees only the fields).  Categorical choices are small
+integer codes (the ``*_KIND`` constants) because the compiled loop branches on them.
+
+Array layouts and units used throughout the package:
+
+- ``pose = [x, y, θ]`` in m, m, rad; θ wrapped to [-π, π).
+- ``twist = [v, ω]`` in m/s, rad/s; ω positive counter-clockwise.
+- ``tau = [τ_R, τ_L]`` wheel torques in N·m.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+# Kinematic-law codes (report eqs. 45-46 and 49-51).
+CONVENTIONAL = 0
+BIOINSPIRED = 1
+
+# Simulation modes: the full dynamic plant, or the kinematic loop v = v_r, ω = ω_r.
+DYNAMIC = 0
+KINEMATIC = 1
+
+# Integrators.
+RK4 = 0
+EULER = 1
+
+# Estimators: only the oracle (controller reads the true state) so far.
+ORACLE = 0
+
+# Disturbance shapes (generalized disturbance of report eq. 27).
+DIST_NONE = 0
+DIST_CONSTANT = 1
+DIST_STEP = 2
+DIST_SINUSOID = 3
+
+
+class Robot(NamedTuple):
+    """Physical parameters of the differential-drive robot (report eqs. 27-32).
+
+    Attributes
+    ----------
+    mass : float
+        m, kg.
+    inertia : float
+        I, yaw moment of inertia about the centre point C, kg·m².
+    wheel_radius : float
+        r, m.
+    half_track : float
+        l, distance from C to each driving wheel, m.
+    torque_limit : float
+        Per-wheel saturation |τ| ≤ torque_limit, N·m; ``inf`` for none.
+    """
+
+    mass: float
+    inertia: float
+    wheel_radius: float
+    half_track: float
+    torque_limit: float = np.inf
+
+    @property
+    def input_matrix(self) -> np.ndarray:
+        """M̄⁻¹B̄ (2×2, maps [τ_R, τ_L] in N·m to [v̇, ω̇]), report eq. (31) corrected."""
+        m, i, r, l = self.mass, self.inertia, self.wheel_radius, self.half_track
+        return np.array([[1.0 / (m * r), 1.0 / (m * r)], [l / (i * r), -l / (i * r)]])
+
+
+class Gains(NamedTuple):
+    """Controller configuration: law choice and gains (report eqs. 45-51, 55-56).
+
+    Attributes
+    ----------
+    kind : int
+        ``CONVENTIONAL`` or ``BIOINSPIRED``.
+    c1 : float
+        Driving-error gain of the conventional law (45), 1/s.
+    c2 : float
+        Lateral-error gain (46), (50), 1/m².
+    c3 : float
+        Heading-error gain (46), (50), 1/m.
+    c4, c5 : float
+        Velocity-error gains of the torque law (55), (56), 1/s.
+    a1 : float
+        Passive decay rate of the shunting neuron (51), 1/s.
+    b1, d1 : float
+        Upper and lower bounds of the neuron state v_s (51), m/s.
+    """
+
+    kind: int
+    c1: float
+    c2: float
+    c3: float
+    c4: float
+    c5: float
+    a1: float
+    b1: float
+    d1: float
+
+
+class Disturbance(NamedTuple):
+    """Generalized disturbance τ̄_d = [F_d, M_d] of report eq. (27).
+
+    Attributes
+    ----------
+    kind : int
+        ``DIST_NONE``, ``DIST_CONSTANT``, ``DIST_STEP`` or ``DIST_SINUSOID``.
+    force : float
+        F_d, force opposing the motion along the heading, N (amplitude for a sinusoid).
+    moment : float
+        M_d, moment about the vertical axis, N·m (amplitude for a sinusoid).
+    start : float
+        Onset time of a step, s.
+    frequency : float
+        Frequency of a sinusoid, Hz.
+    """
+
+    kind: int = DIST_NONE
+    force: float = 0.0
+    moment: float = 0.0
+    start: float = 0.0
+    frequency: float = 0.0
+
+
+class Reference(NamedTuple):
+    """A reference curve, evaluated by :func:`neurotrack.reference.reference_state`.
+
+    Attributes
+    ----------
+    kind : int
+        One of the ``neurotrack.reference`` curve codes.
+    p : ndarray, shape (8,)
+        Shape parameters; their meaning per kind is documented in ``neurotrack.reference``.
+    knots : ndarray, shape (K,)
+        Knot times of a waypoint spline, s (empty for the analytic curves).
+    coef : ndarray, shape (4, K-1, 2)
+        Cubic coefficients per interval and coordinate, highest power first, in the
+        layout of ``scipy.interpolate.PPoly.c`` (empty for the analytic curves).
+    """
+
+    kind: int
+    p: np.ndarray
+    knots: np.ndarray
+    coef: np.ndarray
+
+
+class Sim(NamedTuple):
+    """Loop settings.
+
+    Attributes
+    ----------
+    dt : float
+        Control and integration step, s.
+    n_steps : int
+        Number of steps; the run records ``n_steps + 1`` rows at t = k·dt.
+    mode : int
+        ``DYNAMIC`` or ``KINEMATIC``.
+    integrator : int
+        ``RK4`` or ``EULER``.
+    estimator : int
+        ``ORACLE`` so far.
+    """
+
+    dt: float
+    n_steps: int
+    mode: int = DYNAMIC
+    integrator: int = RK4
+    estimator: int = ORACLE

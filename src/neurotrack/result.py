@@ -1,0 +1,162 @@
+"""The record of a run: a time-major array with labelled columns, and its files.
+
+``Result.data`` has one row per step (t_k = k·dt, k = 0 … n_steps) and the columns of
+:data:`COLUMNS`:
+
+=================  ======================================================  =========
+column             meaning                                                 unit
+=================  ======================================================  =========
+t                  time                                                    s
+x, y, theta        true pose                                               m, m, rad
+v, omega           true twist                                              m/s, rad/s
+x_ref … omega_ref  reference pose and twist (35, 36)                       m, rad, …
+e_d, e_l, e_theta  body-frame tracking error (33)                          m, m, rad
+v_cmd, omega_cmd   velocity command v_r, ω_r (45, 46 | 49, 50)             m/s, rad/s
+v_cmd_dot, …       its analytic time derivative                            m/s², rad/s²
+tau_r, tau_l       wheel torques after saturation (55, 56); NaN in the     N·m
+                   kinematic mode, which has no dynamics
+v_s                shunting neuron state (51); 0 for the conventional law  m/s
+V1, V2             Lyapunov functions (52), (59)                           —
+=================  ======================================================  =========
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = (
+    "t", "x", "y", "theta", "v", "omega",
+    "x_ref", "y_ref", "theta_ref", "v_ref", "omega_ref",
+    "e_d", "e_l", "e_theta",
+    "v_cmd", "omega_cmd", "v_cmd_dot", "omega_cmd_dot",
+    "tau_r", "tau_l", "v_s", "V1", "V2",
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """One simulated run.
+
+    Attributes
+    ----------
+    scenario : neurotrack.scenario.Scenario
+        The fully resolved scenario that produced the run.
+    data : ndarray, shape (n_steps + 1, len(COLUMNS))
+        The recorded signals, read-only; columns as :data:`COLUMNS`.
+    """
+
+    scenario: object
+    data: np.ndarray
+
+    def __post_init__(self):
+        data = np.asarray(self.data, dtype=float)
+        if data.ndim != 2 or data.shape[1] != len(COLUMNS):
+            raise ValueError(f"data must have shape (T, {len(COLUMNS)}), got {data.shape}")
+        data.flags.writeable = False
+        object.__setattr__(self, "data", data)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Column labels of :attr:`data`."""
+        return COLUMNS
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """One column by label, e.g. ``result["v_cmd"]`` (a read-only view)."""
+        try:
+            return self.data[:, COLUMNS.index(name)]
+        except ValueError:
+            raise KeyError(f"no column {name!r}; columns: {', '.join(COLUMNS)}") from None
+
+    @property
+    def t(self) -> np.ndarray:
+        """Time, s, shape (T,)."""
+        return self["t"]
+
+    def to_pandas(self):
+        """The signals as a ``pandas.DataFrame`` with the columns of ``timeseries.csv``.
+
+        Needs pandas (``pip install neurotrack[pandas]``).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("Result.to_pandas() needs pandas: pip install 'neurotrack[pandas]'"
+                              ) from exc
+        return pd.DataFrame(np.array(self.data), columns=list(COLUMNS))
+
+    def metrics(self) -> dict[str, float | None]:
+        """Summary numbers of the run, see :func:`neurotrack.metrics.compute_metrics`."""
+        from neurotrack.metrics import compute_metrics
+
+        return compute_metrics(self)
+
+
+def _json_value(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def write_run(result: Result, out_dir: str | os.PathLike) -> Path:
+    """Write ``metrics.json``, ``timeseries.csv`` and ``scenario.toml`` into ``out_dir``.
+
+    The files are written into a fresh temporary directory beside ``out_dir``, which then
+    replaces ``out_dir`` in one rename: a reader never sees a half-written run, and a
+    failure leaves any earlier ``out_dir`` untouched.
+
+    Parameters
+    ----------
+    result : Result
+    out_dir : path
+        Target directory (created, or replaced if it exists).
+
+    Returns
+    -------
+    Path
+        ``out_dir``.
+    """
+    from neurotrack.scenario import scenario_to_toml
+
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        metrics = {k: _json_value(v) for k, v in result.metrics().items()}
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        # 17 significant digits: the CSV reloads to the same float64 values bit for bit.
+        np.savetxt(tmp / "timeseries.csv", result.data, delimiter=",", fmt="%.17g",
+                   header=",".join(COLUMNS), comments="")
+        (tmp / "scenario.toml").write_text(scenario_to_toml(result.scenario))
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            os.replace(out, old / out.name)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def load_run(out_dir: str | os.PathLike) -> Result:
+    """Read a run written by :func:`write_run` back into a :class:`Result`."""
+    from neurotrack.scenario import load_scenario
+
+    out = Path(out_dir)
+    scenario = load_scenario(out / "scenario.toml")
+    with open(out / "timeseries.csv") as fh:
+        header = fh.readline().strip().split(",")
+    if tuple(header) != COLUMNS:
+        raise ValueError(f"{out / 'timeseries.csv'}: unexpected columns {header}")
+    data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
+    return Result(scenario=scenario, data=data)
