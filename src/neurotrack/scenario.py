@@ -1,0 +1,845 @@
+"""Scenario files: schema, validation, presets.
+
+A scenario is everything one run needs: the robot, the reference to follow, the initial
+state, the controller and estimator, a disturbance, the loop settings and the metric
+settings. It is written as a TOML file with one table per section::
+
+    name = "report"
+
+    [robot]
+    mass = 10.0
+
+    [reference]
+    kind = "circle"
+    radius = 2.0
+
+Every section and every key may be left out; it then takes the default documented on
+its model below. Presets are scenario files shipped in ``neurotrack/presets``.
+
+Array layouts and units: ``pose = [x, y, θ]`` in m, m, rad; ``twist = [v, ω]`` in m/s,
+rad/s; points and centres are ``[x, y]`` in m.
+
+The models are frozen and strict: a value of the wrong type is an error, never
+converted (an integer is accepted where a float is expected), and non-finite numbers
+are rejected. :func:`load_scenario` turns every problem into one :class:`ScenarioError`
+with a message meant for the person who wrote the file.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import os
+import tomllib
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal, NamedTuple, Union, get_args, get_origin
+
+import tomli_w
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from pydantic.fields import FieldInfo
+
+MAX_STEPS = 5_000_000
+"""Largest number of steps ``duration / dt`` a scenario may ask for (memory guard)."""
+
+
+class ScenarioError(ValueError):
+    """A scenario cannot be read or is invalid; the message says where and why."""
+
+
+class StabilityWarning(UserWarning):
+    """The chosen gains fall outside what the report's stability argument covers."""
+
+
+_CONFIG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+Pose = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+def _zeros(n: int) -> Callable[[], list[float]]:
+    return lambda: [0.0] * n
+
+
+class RobotConfig(BaseModel):
+    """Physical parameters of the robot (report eqs. 27-32)."""
+
+    model_config = _CONFIG
+
+    mass: float = Field(10.0, gt=0, description="m, robot mass, kg")
+    inertia: float = Field(
+        0.5, gt=0, description="I, yaw moment of inertia about the centre point C, kg·m²"
+    )
+    wheel_radius: float = Field(1.0, gt=0, description="r, driving-wheel radius, m")
+    half_track: float = Field(
+        1.0, gt=0, description="l, distance from the centre point C to each driving wheel, m"
+    )
+    torque_limit: float | None = Field(
+        None,
+        gt=0,
+        description="per-wheel torque saturation |τ| <= torque_limit, N·m; unset: no limit",
+    )
+
+
+class CircleReference(BaseModel):
+    """Circle run counter-clockwise at constant speed.
+
+    The reference starts at ``center + radius·(cos, sin)(start_angle)``.
+    """
+
+    model_config = _CONFIG
+
+    kind: Literal["circle"] = Field("circle", description="reference shape")
+    radius: float = Field(2.0, gt=0, description="circle radius, m")
+    speed: float = Field(0.5, gt=0, description="path speed v_d, m/s")
+    center: Vec2 = Field(default_factory=_zeros(2), description="circle centre [x, y], m")
+    start_angle: float = Field(
+        0.0, description="polar angle of the start point about the centre, rad"
+    )
+
+
+class Figure8Reference(BaseModel):
+    """Lissajous figure eight: x = cx + ax·sin(2πt/T), y = cy + ay·sin(4πt/T)."""
+
+    model_config = _CONFIG
+
+    kind: Literal["figure8"] = Field("figure8", description="reference shape")
+    amplitude_x: float = Field(2.0, gt=0, description="ax, half-width along x, m")
+    amplitude_y: float = Field(1.0, gt=0, description="ay, half-height along y, m")
+    period: float = Field(30.0, gt=0, description="T, time for one full figure, s")
+    center: Vec2 = Field(default_factory=_zeros(2), description="centre [x, y], m")
+
+
+class LineReference(BaseModel):
+    """Straight line at constant speed; speed 0 is a fixed set-point."""
+
+    model_config = _CONFIG
+
+    kind: Literal["line"] = Field("line", description="reference shape")
+    start: Vec2 = Field(default_factory=_zeros(2), description="start point [x, y], m")
+    heading: float = Field(0.0, description="direction of travel, rad from the x axis")
+    speed: float = Field(0.5, ge=0, description="path speed v_d, m/s; 0 = fixed set-point")
+
+
+class SinusoidReference(BaseModel):
+    """Sine wave along x: y = y0 + amplitude·sin(2π(x - x0)/wavelength), x advancing at speed."""
+
+    model_config = _CONFIG
+
+    kind: Literal["sinusoid"] = Field("sinusoid", description="reference shape")
+    start: Vec2 = Field(default_factory=_zeros(2), description="start point [x, y], m")
+    speed: float = Field(0.5, gt=0, description="forward speed along x, m/s")
+    amplitude: float = Field(1.0, ge=0, description="lateral amplitude, m")
+    wavelength: float = Field(6.0, gt=0, description="distance along x per period, m")
+
+
+class SharpTurnReference(BaseModel):
+    """Straight leg, circular-arc turn, straight leg, at constant speed."""
+
+    model_config = _CONFIG
+
+    kind: Literal["sharp_turn"] = Field("sharp_turn", description="reference shape")
+    start: Vec2 = Field(default_factory=_zeros(2), description="start point [x, y], m")
+    heading: float = Field(0.0, description="direction of the first leg, rad from the x axis")
+    speed: float = Field(0.5, gt=0, description="path speed v_d, m/s")
+    leg_length: float = Field(4.0, gt=0, description="length of each straight leg, m")
+    turn_angle: float = Field(
+        math.pi / 2,
+        description="heading change of the turn, rad, 0 < |turn_angle| <= π; positive = left",
+    )
+    turn_radius: float = Field(0.25, gt=0, description="radius of the turning arc, m")
+
+    @field_validator("turn_angle")
+    @classmethod
+    def _turn_angle_in_range(cls, value: float) -> float:
+        if not 0.0 < abs(value) <= math.pi:
+            raise ValueError("must satisfy 0 < |turn_angle| <= π (3.141592653589793)")
+        return value
+
+
+class WaypointsReference(BaseModel):
+    """Smooth curve through the points, at constant speed along each chord."""
+
+    model_config = _CONFIG
+
+    kind: Literal["waypoints"] = Field("waypoints", description="reference shape")
+    points: list[Vec2] = Field(
+        default_factory=lambda: [[0.0, 0.0], [2.0, 1.0], [4.0, 0.0], [6.0, -1.0], [8.0, 0.0]],
+        min_length=2,
+        description="waypoints [[x, y], ...], m; at least 2, consecutive points distinct",
+    )
+    speed: float = Field(0.5, gt=0, description="path speed v_d, m/s")
+
+    @field_validator("points")
+    @classmethod
+    def _consecutive_points_distinct(cls, points: list[list[float]]) -> list[list[float]]:
+        # A zero-length chord has no direction, so the spline's speed is undefined there.
+        for i, (p, q) in enumerate(zip(points, points[1:])):
+            if p == q:
+                raise ValueError(
+                    f"points {i} and {i + 1} are both {_fmt(p)}; consecutive points must differ"
+                )
+        return points
+
+
+ReferenceConfig = Annotated[
+    Union[
+        CircleReference,
+        Figure8Reference,
+        LineReference,
+        SinusoidReference,
+        SharpTurnReference,
+        WaypointsReference,
+    ],
+    Field(discriminator="kind"),
+]
+"""Any reference section, told apart by its ``kind`` key."""
+
+
+class InitialConfig(BaseModel):
+    """State of the robot at t = 0."""
+
+    model_config = _CONFIG
+
+    pose: Pose = Field(default_factory=_zeros(3), description="[x, y, θ], m, m, rad")
+    twist: Vec2 = Field(default_factory=_zeros(2), description="[v, ω], m/s, rad/s")
+
+
+class ControllerConfig(BaseModel):
+    """Kinematic law and its gains (report eqs. 45-46, 49-51) and torque-law gains (55-56)."""
+
+    model_config = _CONFIG
+
+    kind: Literal["bioinspired", "conventional"] = Field(
+        "bioinspired", description="kinematic law: bioinspired (49-51) or conventional (45-46)"
+    )
+    c1: float = Field(2.0, gt=0, description="C1, driving-error gain of the conventional law, 1/s")
+    c2: float = Field(5.0, gt=0, description="C2, lateral-error gain, 1/m²")
+    c3: float = Field(3.0, gt=0, description="C3, heading-error gain, 1/m")
+    c4: float = Field(5.0, gt=0, description="C4, linear-velocity gain of the torque law, 1/s")
+    c5: float = Field(5.0, gt=0, description="C5, angular-velocity gain of the torque law, 1/s")
+    a1: float = Field(2.0, gt=0, description="A1, passive decay rate of the shunting neuron, 1/s")
+    b1: float = Field(4.0, gt=0, description="B1, upper bound of the shunting state v_s, m/s")
+    d1: float = Field(4.0, gt=0, description="D1, lower bound (as -D1) of the shunting state, m/s")
+
+    @model_validator(mode="after")
+    def _warn_unequal_bounds(self) -> ControllerConfig:
+        # Only the bioinspired law uses B1 and D1, so only there does the mismatch matter.
+        if self.kind == "bioinspired" and self.b1 != self.d1:
+            warnings.warn(
+                f"controller: b1 = {self.b1:g} and d1 = {self.d1:g} differ; the Lyapunov "
+                "argument for the bioinspired law (report eqs. 61-65) needs b1 = d1, so "
+                "this run is not covered by it",
+                StabilityWarning,
+                stacklevel=2,
+            )
+        return self
+
+
+class EstimatorConfig(BaseModel):
+    """What the controller sees of the state."""
+
+    model_config = _CONFIG
+
+    kind: Literal["oracle"] = Field(
+        "oracle", description="oracle: the controller sees the true state"
+    )
+
+
+class DisturbanceConfig(BaseModel):
+    """Generalized disturbance τ̄_d = [F_d, M_d] acting on the plant (report eq. 27)."""
+
+    model_config = _CONFIG
+
+    kind: Literal["none", "constant", "step", "sinusoid"] = Field(
+        "none", description="time profile of the disturbance"
+    )
+    force: float = Field(
+        0.0, description="F_d, force along the heading, N (amplitude for a sinusoid)"
+    )
+    moment: float = Field(
+        0.0, description="M_d, moment about the vertical, N·m (amplitude for a sinusoid)"
+    )
+    start: float = Field(0.0, ge=0, description="onset time of a step, s")
+    frequency: float = Field(0.0, ge=0, description="frequency of a sinusoid, Hz")
+
+    @model_validator(mode="after")
+    def _sinusoid_needs_frequency(self) -> DisturbanceConfig:
+        if self.kind == "sinusoid" and self.frequency <= 0:
+            raise ValueError(
+                f"frequency must be > 0 when kind = \"sinusoid\" (got {_fmt(self.frequency)})"
+            )
+        return self
+
+
+class SimConfig(BaseModel):
+    """Loop settings."""
+
+    model_config = _CONFIG
+
+    dt: float = Field(0.01, gt=0, description="control and integration step, s")
+    duration: float = Field(20.0, gt=0, description="simulated time, s; at least dt")
+    seed: int = Field(0, ge=0, description="seed of every random stream of the run")
+    mode: Literal["dynamic", "kinematic"] = Field(
+        "dynamic",
+        description="dynamic: torque law and plant dynamics; kinematic: v = v_r, ω = ω_r",
+    )
+    integrator: Literal["rk4", "euler"] = Field("rk4", description="plant integrator")
+
+    @model_validator(mode="after")
+    def _step_count_in_range(self) -> SimConfig:
+        if self.duration < self.dt:
+            raise ValueError(
+                f"duration ({_fmt(self.duration)} s) must be >= dt ({_fmt(self.dt)} s)"
+            )
+        steps = self.duration / self.dt
+        if steps > MAX_STEPS:
+            raise ValueError(
+                f"duration / dt = {steps:.3g} steps exceeds the limit of {MAX_STEPS:,}; "
+                "increase dt or shorten duration"
+            )
+        return self
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps, round(duration / dt)."""
+        return round(self.duration / self.dt)
+
+
+class MetricsConfig(BaseModel):
+    """Settings of the metrics computed after a run."""
+
+    model_config = _CONFIG
+
+    settling_tolerance: float = Field(
+        0.05,
+        gt=0,
+        description="position error, m, below which the run counts as settled; the "
+        "settling time is the first time after which the error stays below it",
+    )
+
+
+class Scenario(BaseModel):
+    """A complete run description; every section defaults to its model's defaults."""
+
+    model_config = _CONFIG
+
+    name: str = Field("custom", description="scenario name; also the default output directory")
+    description: str = Field("", description="one line saying what the scenario shows")
+    robot: RobotConfig = Field(default_factory=RobotConfig, description="robot parameters")
+    reference: ReferenceConfig = Field(
+        default_factory=CircleReference, description="reference trajectory"
+    )
+    initial: InitialConfig = Field(default_factory=InitialConfig, description="initial state")
+    controller: ControllerConfig = Field(
+        default_factory=ControllerConfig, description="control laws and gains"
+    )
+    estimator: EstimatorConfig = Field(
+        default_factory=EstimatorConfig, description="state estimator"
+    )
+    disturbance: DisturbanceConfig = Field(
+        default_factory=DisturbanceConfig, description="external disturbance"
+    )
+    sim: SimConfig = Field(default_factory=SimConfig, description="loop settings")
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig, description="metric settings")
+
+    @field_validator("name")
+    @classmethod
+    def _name_is_a_directory_name(cls, name: str) -> str:
+        # The CLI writes a run to out/<name>, so a name must not climb or split paths.
+        if not name.strip() or name in {".", ".."} or "/" in name or "\\" in name:
+            raise ValueError("must be a non-empty name without path separators")
+        return name
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps of the run, round(duration / dt)."""
+        return self.sim.n_steps
+
+
+# ---------------------------------------------------------------------------------------
+# Presets
+
+
+def _preset_dir():
+    return resources.files("neurotrack").joinpath("presets")
+
+
+def preset_names() -> list[str]:
+    """Names of the shipped presets, sorted.
+
+    Returns
+    -------
+    list of str
+        File stems of ``neurotrack/presets/*.toml``.
+    """
+    return sorted(
+        entry.name.removesuffix(".toml")
+        for entry in _preset_dir().iterdir()
+        if entry.name.endswith(".toml")
+    )
+
+
+def _read_preset(name: str) -> str:
+    if name not in preset_names():
+        raise ScenarioError(
+            f"unknown scenario {name!r}: it is neither a preset nor a file; "
+            f"presets: {', '.join(preset_names())} (or give a path to a .toml file)"
+        )
+    return _preset_dir().joinpath(f"{name}.toml").read_text(encoding="utf-8")
+
+
+def preset_description(name: str) -> str:
+    """The one-line ``description`` of a preset.
+
+    Parameters
+    ----------
+    name : str
+        A name from :func:`preset_names`.
+
+    Returns
+    -------
+    str
+        The preset's description, ``""`` when it has none.
+
+    Raises
+    ------
+    ScenarioError
+        If there is no such preset or it is not valid TOML.
+    """
+    data = _parse_toml(_read_preset(name), f"preset {name!r}")
+    return str(data.get("description", ""))
+
+
+# ---------------------------------------------------------------------------------------
+# Loading and overrides
+
+
+def parse_set(items: Sequence[str]) -> dict[str, object]:
+    """Parse command-line overrides of the form ``section.key=VALUE``.
+
+    VALUE is read as a TOML value (``3``, ``0.01``, ``[1.0, 2.0, 0.0]``, ``"text"``,
+    ``true``, ``nan``); anything that is not valid TOML is taken as a bare string, so
+    ``controller.kind=conventional`` needs no quotes. A later item for the same key wins.
+
+    Parameters
+    ----------
+    items : sequence of str
+        The ``KEY=VALUE`` items, in order.
+
+    Returns
+    -------
+    dict
+        Dotted key -> parsed value.
+
+    Raises
+    ------
+    ScenarioError
+        If an item has no ``=``, or its key is not a dotted ``section.key`` path.
+    """
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        parts = key.split(".")
+        if not sep or len(parts) < 2 or not all(p.strip() for p in parts):
+            raise ScenarioError(
+                f"malformed override {item!r}: expected KEY=VALUE with a dotted key "
+                "such as robot.mass=12.0 or initial.pose=[0.0,-1.0,0.0]"
+            )
+        try:
+            value = tomllib.loads("v = " + text)["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        out[".".join(p.strip() for p in parts)] = value
+    return out
+
+
+def _parse_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+
+
+def _read_file(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a directory, not a scenario file") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the file ({exc.strerror})") from None
+
+
+def _is_path(name_or_path: str | os.PathLike) -> bool:
+    if isinstance(name_or_path, os.PathLike):
+        return True
+    text = str(name_or_path)
+    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
+    # A directory that happens to share a preset's name must not shadow the preset.
+    return text.endswith(".toml") or any(s in text for s in seps) or Path(text).is_file()
+
+
+def load_scenario(
+    name_or_path: str | os.PathLike, overrides: Mapping[str, object] | None = None
+) -> Scenario:
+    """Load a preset or a scenario file, apply overrides and validate.
+
+    Parameters
+    ----------
+    name_or_path : str or path-like
+        A preset name (see :func:`preset_names`) or a path to a TOML file. It is taken
+        as a path when it is path-like, ends in ``.toml``, contains a path separator or
+        names an existing file.
+    overrides : mapping, optional
+        Dotted key -> value, e.g. ``{"robot.mass": 12.0}`` (see :func:`parse_set`),
+        applied to the file's contents before validation. Setting ``reference.kind`` to
+        another kind than the file's drops the file's other reference keys, so the new
+        kind starts from its own defaults.
+
+    Returns
+    -------
+    Scenario
+        Its ``name`` is the file's ``name``, else the preset name or the file stem.
+
+    Raises
+    ------
+    ScenarioError
+        If the file is missing, unreadable or not valid TOML, the preset is unknown,
+        an override does not fit the schema, or the result is not a valid scenario.
+    """
+    if _is_path(name_or_path):
+        path = Path(name_or_path)
+        source, stem = str(path), path.stem
+        text = _read_file(path)
+    else:
+        stem = str(name_or_path)
+        source = f"preset {stem!r}"
+        text = _read_preset(stem)
+    data = _parse_toml(text, source)
+    data.setdefault("name", stem)
+    if overrides:
+        data = _apply_overrides(data, overrides, source)
+    return validate_scenario(data, source)
+
+
+def _submodels(annotation: Any) -> list[type[BaseModel]]:
+    """The model classes an annotation can hold (one section, or a union's members)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in get_args(annotation) for m in _submodels(arg)]
+
+
+def _tag(model: type[BaseModel]) -> object:
+    return model.model_fields["kind"].default
+
+
+def _check_override_path(key: str, source: str) -> list[str]:
+    parts = key.split(".")
+    if not all(parts):
+        raise ScenarioError(f"{source}: malformed override key {key!r}: expected section.key")
+    models: list[type[BaseModel]] = [Scenario]
+    for depth, part in enumerate(parts[:-1]):
+        fields = [m.model_fields[part] for m in models if part in m.model_fields]
+        if not fields:
+            # An unknown key is reported by validation, together with the allowed keys.
+            break
+        models = [sub for f in fields for sub in _submodels(f.annotation)]
+        if not models:
+            prefix = ".".join(parts[: depth + 1])
+            raise ScenarioError(
+                f"{source}: cannot set {key!r}: {prefix!r} is a value, not a section"
+            )
+    return parts
+
+
+def _apply_overrides(
+    data: dict[str, Any], overrides: Mapping[str, object], source: str
+) -> dict[str, Any]:
+    data = copy.deepcopy(data)
+    paths = {key: _check_override_path(key, source) for key in overrides}
+    if any(parts[0] == "reference" for parts in paths.values()):
+        # An absent [reference] means the default circle, so keys set on it refer to it.
+        data.setdefault("reference", {"kind": _tag(CircleReference)})
+        base = data["reference"]
+        if (
+            "reference.kind" in overrides
+            and isinstance(base, dict)
+            and base.get("kind") != overrides["reference.kind"]
+        ):
+            data["reference"] = {}
+    for key, value in overrides.items():
+        parts = paths[key]
+        node = data
+        for depth, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                prefix = ".".join(parts[: depth + 1])
+                raise ScenarioError(
+                    f"{source}: cannot set {key!r}: {prefix} is {_fmt(child)}, not a table"
+                )
+            node = child
+        node[parts[-1]] = value
+    return data
+
+
+# ---------------------------------------------------------------------------------------
+# Validation and error messages
+
+
+def validate_scenario(data: Mapping[str, Any], source: str) -> Scenario:
+    """Validate raw scenario data (as read from TOML) into a :class:`Scenario`.
+
+    Parameters
+    ----------
+    data : mapping
+        Nested tables of the scenario.
+    source : str
+        Where the data came from (a file path, ``"preset 'report'"``); it starts the
+        error message.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Listing every problem on its own line as ``  <dotted.key>: <problem> (got <value>)``.
+
+    Warns
+    -----
+    StabilityWarning
+        If the bioinspired law's bounds b1 and d1 differ.
+    """
+    try:
+        return Scenario.model_validate(dict(data))
+    except ValidationError as exc:
+        lines = [_describe_error(err) for err in exc.errors(include_url=False)]
+        raise ScenarioError(f"{source}: invalid scenario\n" + "\n".join(lines)) from None
+
+
+class _Where(NamedTuple):
+    """What an error location points at in the schema."""
+
+    key: str  # dotted key as the user writes it, e.g. "reference.points[1]"
+    section: type[BaseModel]  # model holding the last key
+    section_key: str  # dotted key of that model, "" at the top level
+    section_tagged: bool  # the section is a union member chosen by its kind
+    annotation: Any  # annotation of the value at the location, None if unknown
+    metadata: list[Any]  # its constraints (lengths, bounds)
+
+
+def _locate(loc: Sequence[Any]) -> _Where:
+    key, section, section_key, section_tagged = "", Scenario, "", False
+    annotation: Any = None
+    metadata: list[Any] = []
+    model: type[BaseModel] | None = Scenario
+    tagged = False
+    items = list(loc)
+    i = 0
+    while i < len(items):
+        item = items[i]
+        i += 1
+        if isinstance(item, int):
+            key += f"[{item}]"
+            annotation, metadata = _item_type(annotation)
+            continue
+        section, section_key, section_tagged = model or Scenario, key, tagged
+        key = f"{key}.{item}" if key else str(item)
+        if model is None or item not in model.model_fields:
+            model, annotation, metadata = None, None, []
+            continue
+        field = model.model_fields[item]
+        annotation, metadata = field.annotation, list(field.metadata)
+        subs = _submodels(annotation)
+        model = subs[0] if len(subs) == 1 else None
+        tagged = False
+        if len(subs) > 1 and i < len(items):
+            # pydantic puts the discriminator's tag into the location; hide it.
+            by_tag = {_tag(m): m for m in subs}
+            if items[i] in by_tag:
+                model, tagged = by_tag[items[i]], True
+                i += 1
+    return _Where(key, section, section_key, section_tagged, annotation, metadata)
+
+
+def _allowed_keys(where: _Where) -> str:
+    place = f"in [{where.section_key}]" if where.section_key else "at the top level"
+    if where.section_tagged:
+        place += f" for kind = {_fmt(_tag(where.section))}"
+    return f"allowed keys {place}: {', '.join(where.section.model_fields)}"
+
+
+def _item_type(annotation: Any) -> tuple[Any, list[Any]]:
+    args = get_args(annotation) if get_origin(annotation) is list else ()
+    if not args:
+        return None, []
+    return _unwrap(args[0])
+
+
+def _unwrap(annotation: Any) -> tuple[Any, list[Any]]:
+    metadata: list[Any] = []
+    if get_origin(annotation) is Annotated:
+        annotation, *extra = get_args(annotation)
+        for e in extra:
+            metadata.extend(e.metadata if isinstance(e, FieldInfo) else [e])
+    return annotation, metadata
+
+
+def _length_bounds(metadata: list[Any]) -> tuple[int | None, int | None]:
+    lo = next((m.min_length for m in metadata if hasattr(m, "min_length")), None)
+    hi = next((m.max_length for m in metadata if hasattr(m, "max_length")), None)
+    return lo, hi
+
+
+def _expected(annotation: Any, metadata: list[Any]) -> str:
+    """Plain-words description of what a value of this annotation looks like."""
+    annotation, more = _unwrap(annotation)
+    metadata = metadata + more
+    if annotation is float:
+        return "a number"
+    if annotation is int:
+        return "an integer"
+    if annotation is str:
+        return "a string"
+    if get_origin(annotation) is Literal:
+        choices = [_fmt(a) for a in get_args(annotation)]
+        return choices[0] if len(choices) == 1 else "one of " + ", ".join(choices)
+    if get_origin(annotation) is list:
+        item, item_meta = _item_type(annotation)
+        item_lo, item_hi = _length_bounds(item_meta)
+        if item is float:
+            things = "numbers"
+        elif get_origin(item) is list and item_lo == item_hi == 2:
+            things = "[x, y] pairs"
+        else:
+            things = "items"
+        lo, hi = _length_bounds(metadata)
+        if lo is not None and lo == hi:
+            return f"a list of {lo} {things}"
+        if lo is not None:
+            return f"a list of at least {lo} {things}"
+        return f"a list of {things}"
+    members = [a for a in get_args(annotation) if a is not type(None)]
+    if members and len(members) < len(get_args(annotation)):
+        return " or ".join(_expected(m, metadata) for m in members) + ", or leave the key out"
+    return "a value of another type"
+
+
+# pydantic error type -> (comparison, key of the bound in the error's context)
+_BOUNDS = {
+    "greater_than": (">", "gt"),
+    "greater_than_equal": (">=", "ge"),
+    "less_than": ("<", "lt"),
+    "less_than_equal": ("<=", "le"),
+}
+
+
+def _describe_error(err: Mapping[str, Any]) -> str:
+    kind, value = err["type"], err.get("input")
+    where = _locate(err["loc"])
+    key, show_value = where.key, True
+    if kind == "extra_forbidden":
+        unknown = key.rsplit(".", 1)[-1]
+        guess = difflib.get_close_matches(unknown, list(where.section.model_fields), n=1)
+        hint = f" (did you mean {guess[0]!r}?)" if guess else ""
+        problem = f"unknown key{hint}; {_allowed_keys(where)}"
+    elif kind in ("union_tag_invalid", "union_tag_not_found"):
+        tags = ", ".join(str(_tag(m)) for m in _submodels(where.annotation))
+        key = f"{key}.kind"
+        if kind == "union_tag_invalid":
+            problem, value = f"unknown kind; allowed kinds: {tags}", err["ctx"]["tag"]
+        else:
+            problem, show_value = f"missing; allowed kinds: {tags}", False
+    elif kind == "literal_error":
+        problem = f"must be {_expected(where.annotation, where.metadata)}"
+    elif kind in _BOUNDS:
+        comparison, bound_key = _BOUNDS[kind]
+        problem = f"must be {comparison} {err['ctx'][bound_key]:g}"
+    elif kind == "finite_number":
+        problem = "must be a finite number"
+    elif kind in ("model_type", "model_attributes_type", "dict_type"):
+        problem = "expected a table (a [section] of key = value lines)"
+    elif kind in ("value_error", "assertion_error"):
+        problem = str(err["ctx"]["error"])
+        show_value = not isinstance(value, Mapping)
+    elif kind == "missing":
+        problem, show_value = "missing", False
+    elif where.annotation is not None and kind.endswith(
+        ("_type", "_parsing", "too_short", "too_long")
+    ):
+        problem = f"expected {_expected(where.annotation, where.metadata)}"
+    else:
+        problem = err["msg"][:1].lower() + err["msg"][1:]
+    got = f" (got {_fmt(value)})" if show_value else ""
+    return f"  {key or '(top level)'}: {problem}{got}"
+
+
+def _fmt(value: Any, limit: int = 80) -> str:
+    """A value as it would be written in TOML, shortened when long."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, (int, float)):
+        text = repr(value)
+    elif isinstance(value, str):
+        text = tomli_w.dumps({"v": value})[4:-1]
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ", ".join(_fmt(v, limit) for v in value) + "]"
+    elif isinstance(value, Mapping):
+        text = "{" + ", ".join(f"{k} = {_fmt(v, limit)}" for k, v in value.items()) + "}"
+    else:
+        text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+# ---------------------------------------------------------------------------------------
+# Writing
+
+
+def _toml_value(value: Any) -> str:
+    # tomli_w spreads every array over several lines; a pose reads better on one.
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return tomli_w.dumps({"v": value})[4:-1]
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """Write a scenario as TOML with every setting spelled out.
+
+    Unset optional settings (``None``) are left out, since TOML has no null. Loading
+    the text with :func:`load_scenario` gives back an equal :class:`Scenario`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    str
+        TOML text, one table per section.
+    """
+    data = scenario.model_dump(exclude_none=True)
+    lines = ["# neurotrack scenario with every setting resolved"]
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    for key, value in data.items():
+        if key not in tables:
+            lines.append(f"{key} = {_toml_value(value)}")
+    for name, table in tables.items():
+        lines.append(f"\n[{name}]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in table.items())
+    return "\n".join(lines) + "\n"
