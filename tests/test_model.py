@@ -28,7 +28,7 @@ from neurotrack.simulate import integrate_step
 
 pos = st.floats(0.05, 50.0)
 torque = st.floats(-100.0, 100.0)
-robots = st.builds(Robot, pos, pos, pos, pos)
+robots = st.builds(Robot, pos, pos, pos, pos, torque_limit=st.just(math.inf))
 GAINS = Gains(1, 2.0, 5.0, 3.0, 5.0, 5.0, 2.0, 4.0, 4.0)
 REF = reference_from_config(CircleReference())
 
@@ -60,8 +60,9 @@ def test_opposite_torques_rotate(robot, tau):
 def test_acceleration_matches_input_matrix(robot, tr, tl):
     """The scalar kernel agrees with the matrix form M̄⁻¹B̄ τ of eq. (31)."""
     expected = robot.input_matrix @ np.array([tr, tl])
+    scale = np.abs(robot.input_matrix).max() * max(abs(tr), abs(tl), 1.0)
     np.testing.assert_allclose(body_acceleration(tr, tl, 0.0, 0.0, robot), expected,
-                               rtol=1e-12, atol=1e-12)
+                               rtol=1e-12, atol=1e-13 * scale)
 
 
 def test_integrated_translation_and_rotation():

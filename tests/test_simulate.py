@@ -104,7 +104,7 @@ def test_bioinspired_removes_the_start_up_jump():
 def test_same_seed_same_result_bit_for_bit():
     a = _run(**{"sim.seed": 7, "sim.duration": 5.0})
     b = _run(**{"sim.seed": 7, "sim.duration": 5.0})
-    assert np.array_equal(a.data, b.data)
+    assert a.data.tobytes() == b.data.tobytes()
 
 
 def test_torque_limit_is_respected():

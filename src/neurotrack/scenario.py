@@ -144,7 +144,7 @@ class SinusoidReference(BaseModel):
 
 
 class SharpTurnReference(BaseModel):
-    """Straight leg, circular-arc turn, straight leg, at constant speed."""
+    """A straight leg, a circular-arc turn, then straight on, at constant speed."""
 
     model_config = _CONFIG
 
@@ -152,7 +152,9 @@ class SharpTurnReference(BaseModel):
     start: Vec2 = Field(default_factory=_zeros(2), description="start point [x, y], m")
     heading: float = Field(0.0, description="direction of the first leg, rad from the x axis")
     speed: float = Field(0.5, gt=0, description="path speed v_d, m/s")
-    leg_length: float = Field(4.0, gt=0, description="length of each straight leg, m")
+    leg_length: float = Field(
+        4.0, gt=0, description="length of the straight leg before the turn, m"
+    )
     turn_angle: float = Field(
         math.pi / 2,
         description="heading change of the turn, rad, 0 < |turn_angle| <= π; positive = left",
@@ -168,7 +170,7 @@ class SharpTurnReference(BaseModel):
 
 
 class WaypointsReference(BaseModel):
-    """Smooth curve through the points, at constant speed along each chord."""
+    """Cubic spline through the points, reaching each at (chord length so far) / speed."""
 
     model_config = _CONFIG
 
@@ -264,11 +266,16 @@ class DisturbanceConfig(BaseModel):
     kind: Literal["none", "constant", "step", "sinusoid"] = Field(
         "none", description="time profile of the disturbance"
     )
+    # τ̄_d enters eq. (27) as M̄V̇ + τ̄_d = B̄τ, so a positive value opposes the motion.
     force: float = Field(
-        0.0, description="F_d, force along the heading, N (amplitude for a sinusoid)"
+        0.0,
+        description="F_d, force along the heading, N, positive opposing forward motion "
+        "(amplitude for a sinusoid)",
     )
     moment: float = Field(
-        0.0, description="M_d, moment about the vertical, N·m (amplitude for a sinusoid)"
+        0.0,
+        description="M_d, moment about the vertical, N·m, positive opposing "
+        "counter-clockwise turning (amplitude for a sinusoid)",
     )
     start: float = Field(0.0, ge=0, description="onset time of a step, s")
     frequency: float = Field(0.0, ge=0, description="frequency of a sinusoid, Hz")

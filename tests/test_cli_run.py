@@ -1,0 +1,96 @@
+"""`neurotrack run` and `neurotrack list` on good input: files, contents, reproducibility."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from neurotrack import COLUMNS, load_run, load_scenario, preset_names, simulate
+from neurotrack.cli import app
+
+runner = CliRunner()
+
+
+def _invoke(*args):
+    result = runner.invoke(app, list(args))
+    assert result.exit_code == 0, result.output
+    return result
+
+
+def test_run_writes_the_three_files(tmp_path):
+    out = tmp_path / "run"
+    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=3.0", "--quiet")
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.toml",
+                                                     "timeseries.csv"]
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert tuple(header) == COLUMNS
+    expected = simulate(load_scenario("report", overrides={"sim.duration": 3.0}))
+    data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    assert np.array_equal(data, expected.data)
+    metrics = json.loads((out / "metrics.json").read_text())
+    for name, value in expected.metrics().items():
+        if value is None:
+            assert metrics[name] is None
+        else:
+            assert metrics[name] == pytest.approx(value, rel=0, abs=0)
+    # No temporary directories are left beside the output.
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+
+
+def test_resolved_scenario_reproduces_the_run(tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    _invoke("run", "velocity_jump", "--out", str(first), "--seed", "5",
+            "--set", "controller.kind=conventional", "--set", "initial.pose=[-2.0,-1.0,0.3]",
+            "--set", "sim.duration=4.0", "--quiet")
+    _invoke("run", str(first / "scenario.toml"), "--out", str(second), "--quiet")
+    assert (first / "timeseries.csv").read_bytes() == (second / "timeseries.csv").read_bytes()
+    assert (first / "metrics.json").read_bytes() == (second / "metrics.json").read_bytes()
+    scn = load_run(second).scenario
+    assert scn.controller.kind == "conventional"
+    assert scn.initial.pose == [-2.0, -1.0, 0.3]
+    assert scn.sim.seed == 5
+
+
+def test_rerun_replaces_the_output(tmp_path):
+    out = tmp_path / "run"
+    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=1.0", "--quiet")
+    (out / "stale.txt").write_text("old")
+    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=2.0", "--quiet")
+    assert not (out / "stale.txt").exists()
+    assert load_run(out).t[-1] == pytest.approx(2.0)
+
+
+def test_json_output_is_the_metrics(tmp_path):
+    res = _invoke("run", "report", "--out", str(tmp_path / "j"), "--json",
+                  "--set", "sim.duration=2.0")
+    printed = json.loads(res.stdout)
+    expected = simulate(load_scenario("report", overrides={"sim.duration": 2.0})).metrics()
+    assert set(printed) == set(expected)
+    assert printed["velocity_jump"] == expected["velocity_jump"]
+
+
+def test_list_names_every_preset():
+    res = _invoke("list")
+    for name in preset_names():
+        assert name in res.stdout
+    assert {"report", "velocity_jump"} <= set(preset_names())
+
+
+def test_console_script_default_scenario(tmp_path):
+    """The installed `neurotrack` script runs the default preset (the README's command)."""
+    exe = shutil.which("neurotrack")
+    cmd = [exe] if exe else [sys.executable, "-m", "neurotrack.cli"]
+    proc = subprocess.run(cmd + ["run", "--out", str(tmp_path / "d"), "--set",
+                                 "sim.duration=2.0"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "position_rmse" in proc.stdout
+    m = json.loads((tmp_path / "d" / "metrics.json").read_text())
+    assert math.isfinite(m["position_rmse"])

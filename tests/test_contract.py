@@ -1,0 +1,47 @@
+"""One contract for every preset, law, mode, integrator and reference kind (as Gymnasium's
+env checker does for environments): shapes, finiteness, determinism, metrics present."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from neurotrack import COLUMNS, load_scenario, preset_names, simulate
+from neurotrack.metrics import METRIC_UNITS
+
+REFERENCES = ["circle", "figure8", "line", "sinusoid", "sharp_turn", "waypoints"]
+CASES = list(itertools.product(REFERENCES, ["bioinspired", "conventional"],
+                               ["dynamic", "kinematic"], ["rk4", "euler"]))
+
+
+def _check(scenario):
+    a = simulate(scenario)
+    b = simulate(scenario)
+    n = scenario.n_steps + 1
+    assert a.data.shape == (n, len(COLUMNS))
+    assert a.data.tobytes() == b.data.tobytes()
+    np.testing.assert_allclose(a.t, np.arange(n) * scenario.sim.dt, rtol=0, atol=1e-9)
+    finite = [c for c in COLUMNS if not (scenario.sim.mode == "kinematic"
+                                         and c in ("tau_r", "tau_l"))]
+    for c in finite:
+        assert np.isfinite(a[c]).all(), c
+    assert (a["theta"] >= -np.pi).all() and (a["theta"] < np.pi).all()
+    m = a.metrics()
+    assert set(m) == set(METRIC_UNITS)
+    return a
+
+
+@pytest.mark.parametrize("preset", preset_names())
+def test_every_preset(preset):
+    _check(load_scenario(preset, overrides={"sim.duration": 3.0}))
+
+
+@pytest.mark.parametrize("reference,controller,mode,integrator", CASES)
+def test_every_combination(reference, controller, mode, integrator):
+    r = _check(load_scenario("report", overrides={
+        "reference.kind": reference, "controller.kind": controller, "sim.mode": mode,
+        "sim.integrator": integrator, "sim.duration": 5.0}))
+    if controller == "conventional":
+        assert (r["v_s"] == 0.0).all()
