@@ -106,6 +106,47 @@ CASES = {
         lambda d: [scenario_file(d, "broken.toml", 'name = "x"\n[robot\nmass = 1.0\n')],
         ["broken.toml", "not valid TOML", "line 2"],
     ),
+    "indefinite pose_r": (
+        lambda d: ["--set", "estimator.pose_r=[[1.0,2.0,0.0],[2.0,1.0,0.0],[0.0,0.0,1.0]]"],
+        ["estimator.pose_r", "symmetric positive definite 3×3 matrix", "eigenvalue is -1"],
+    ),
+    "asymmetric kf_q": (
+        lambda d: ["--set", "estimator.kf_q=[[1.0,0.5],[0.0,1.0]]"],
+        ["estimator.kf_q", "symmetric positive semi-definite 2×2 matrix", "not symmetric"],
+    ),
+    "matrix of the wrong shape": (
+        lambda d: ["--set", "estimator.kf_r=[1.0,0.0,0.0,1.0]"],
+        ["estimator.kf_r", "expected a 2×2 matrix (a list of 2 lists of 2 numbers)"],
+    ),
+    "negative sensor std": (
+        lambda d: ["--set", "sensors.v_std=-0.1"], ["sensors.v_std", ">= 0", "-0.1"],
+    ),
+    "pose rate not a whole number of steps": (
+        lambda d: ["--set", "sensors.pose_rate=30.0"],
+        ["sensors.pose_rate", "whole number", "100, 50, 25, 20, 10 Hz for dt = 0.01 s"],
+    ),
+    "dropout above 1": (
+        lambda d: ["--set", "sensors.pose_dropout=1.5"], ["sensors.pose_dropout", "<= 1"],
+    ),
+    "unknown estimator kind": (
+        lambda d: ["--set", "estimator.kind=kalman"],
+        ["estimator.kind", "kalman", "ukf", "ekf", "oracle"],
+    ),
+    "gate probability of 1": (
+        lambda d: ["--set", "estimator.gate_probability=1.0"],
+        ["estimator.gate_probability", "< 1"],
+    ),
+    "noise switch not a boolean": (
+        lambda d: ["--set", "noise.enabled=maybe"], ["noise.enabled", "true or false", "maybe"],
+    ),
+    "kinematic mode with a filter": (
+        lambda d: ["--set", "sim.mode=kinematic", "--set", "estimator.kind=ukf"],
+        ["sim.mode", "kinematic loop", 'estimator.kind = "oracle"'],
+    ),
+    "unknown key in [sensors]": (
+        lambda d: ["--set", "sensors.pose_hz=10.0"],
+        ["sensors.pose_hz", "unknown key", "pose_rate"],
+    ),
     "unknown preset": (lambda d: ["no_such_preset"], ["no_such_preset", *preset_names()]),
     "malformed --set without =": (
         lambda d: ["--set", "robot.mass12"], ["robot.mass12", "KEY=VALUE"],

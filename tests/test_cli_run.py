@@ -33,7 +33,7 @@ def test_run_writes_the_three_files(tmp_path):
     assert tuple(header) == COLUMNS
     expected = simulate(load_scenario("report", overrides={"sim.duration": 3.0}))
     data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
-    assert np.array_equal(data, expected.data)
+    assert np.array_equal(data, expected.data, equal_nan=True)
     metrics = json.loads((out / "metrics.json").read_text())
     for name, value in expected.metrics().items():
         if value is None:

@@ -12,8 +12,9 @@ from neurotrack import COLUMNS, load_scenario, preset_names, simulate
 from neurotrack.metrics import METRIC_UNITS
 
 REFERENCES = ["circle", "figure8", "line", "sinusoid", "sharp_turn", "waypoints"]
-CASES = list(itertools.product(REFERENCES, ["bioinspired", "conventional"],
-                               ["dynamic", "kinematic"], ["rk4", "euler"]))
+LOOPS = [("dynamic", "oracle"), ("dynamic", "ukf"), ("dynamic", "ekf"), ("kinematic", "oracle")]
+CASES = [(ref, law, mode, est, integ) for ref, law, (mode, est), integ in itertools.product(
+    REFERENCES, ["bioinspired", "conventional"], LOOPS, ["rk4", "euler"])]
 
 
 def _check(scenario):
@@ -23,10 +24,17 @@ def _check(scenario):
     assert a.data.shape == (n, len(COLUMNS))
     assert a.data.tobytes() == b.data.tobytes()
     np.testing.assert_allclose(a.t, np.arange(n) * scenario.sim.dt, rtol=0, atol=1e-9)
-    finite = [c for c in COLUMNS if not (scenario.sim.mode == "kinematic"
-                                         and c in ("tau_r", "tau_l"))]
-    for c in finite:
-        assert np.isfinite(a[c]).all(), c
+    # NaN is allowed only where it means "not applicable": torques of the kinematic loop,
+    # readings that did not come, NEES of the oracle, NIS without a pose reading.
+    maybe_nan = {"z_x", "z_y", "z_theta", "z_v", "z_omega", "nis", "nees"}
+    if scenario.sim.mode == "kinematic":
+        maybe_nan |= {"tau_r", "tau_l"}
+    for c in COLUMNS:
+        if c not in maybe_nan:
+            assert np.isfinite(a[c]).all(), c
+    if scenario.estimator.kind != "oracle" and scenario.sim.mode == "dynamic":
+        assert np.isfinite(a["nees"]).all()
+        assert (a["P_xx"] > 0).all() and (a["P_thth"] > 0).all()
     assert (a["theta"] >= -np.pi).all() and (a["theta"] < np.pi).all()
     m = a.metrics()
     assert set(m) == set(METRIC_UNITS)
@@ -38,10 +46,10 @@ def test_every_preset(preset):
     _check(load_scenario(preset, overrides={"sim.duration": 3.0}))
 
 
-@pytest.mark.parametrize("reference,controller,mode,integrator", CASES)
-def test_every_combination(reference, controller, mode, integrator):
+@pytest.mark.parametrize("reference,controller,mode,estimator,integrator", CASES)
+def test_every_combination(reference, controller, mode, estimator, integrator):
     r = _check(load_scenario("report", overrides={
         "reference.kind": reference, "controller.kind": controller, "sim.mode": mode,
-        "sim.integrator": integrator, "sim.duration": 5.0}))
+        "estimator.kind": estimator, "sim.integrator": integrator, "sim.duration": 5.0}))
     if controller == "conventional":
         assert (r["v_s"] == 0.0).all()

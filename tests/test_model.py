@@ -36,8 +36,8 @@ REF = reference_from_config(CircleReference())
 def _open_loop(robot, z0, tau, dt, n, method, dist=Disturbance()):
     z = z0
     for k in range(n):
-        z = integrate_step(method, k * dt, z, dt, tau[0], tau[1], robot, GAINS, REF, dist,
-                           DYNAMIC)
+        z = integrate_step(method, k * dt, z, dt, tau[0], tau[1], 0.0, 0.0, robot, GAINS, REF,
+                           dist, DYNAMIC)
     return np.array(z)
 
 

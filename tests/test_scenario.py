@@ -10,18 +10,23 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pydantic import BaseModel, ValidationError
 
 from neurotrack.scenario import (
     MAX_STEPS,
+    NONE_WORD,
     CircleReference,
     ControllerConfig,
     DisturbanceConfig,
+    EstimatorConfig,
     Figure8Reference,
     InitialConfig,
     LineReference,
+    NoiseConfig,
     RobotConfig,
     Scenario,
     ScenarioError,
+    SensorsConfig,
     SharpTurnReference,
     SimConfig,
     SinusoidReference,
@@ -128,7 +133,7 @@ def test_defaults():
     assert s.initial.pose == [0.0, 0.0, 0.0] and s.initial.twist == [0.0, 0.0]
     c = s.controller
     assert c.kind == "bioinspired" and c.b1 == c.d1
-    assert s.estimator.kind == "oracle"
+    assert s.estimator.kind == "ukf"
     assert s.disturbance == DisturbanceConfig(kind="none", force=0.0, moment=0.0)
     assert (s.sim.dt, s.sim.duration, s.sim.seed) == (0.01, 20.0, 0)
     assert (s.sim.mode, s.sim.integrator) == ("dynamic", "rk4")
@@ -189,10 +194,15 @@ def test_every_reference_kind_round_trips(model, tmp_path):
 
 def test_toml_writes_every_field_and_omits_none():
     text = scenario_to_toml(Scenario())
-    for section in ("robot", "reference", "initial", "controller", "estimator", "disturbance",
-                    "sim", "metrics"):
+    for section in ("robot", "reference", "initial", "controller", "estimator", "sensors",
+                    "noise", "disturbance", "sim", "metrics"):
         assert f"[{section}]" in text
-    assert "torque_limit" not in text
+    keys = {line.split(" = ")[0] for line in text.splitlines()}
+    for unset in ("torque_limit", "kf_q", "kf_r", "pose_q", "pose_r", "initial_pose",
+                  "initial_twist", "gate_probability", "twist_rate"):
+        assert unset not in keys
+    assert "initial_pose_std" in keys
+    assert "pose_rate = 10.0" in text
     assert "settling_tolerance = 0.05" in text
     assert "pose = [0.0, 0.0, 0.0]" in text
 
@@ -214,35 +224,89 @@ def sim_configs(draw):
     )
 
 
-scenarios = st.builds(
-    Scenario,
-    name=st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", min_size=1, max_size=20),
-    description=st.text(max_size=50),
-    robot=st.builds(
-        RobotConfig,
-        mass=positive,
-        inertia=positive,
-        wheel_radius=positive,
-        half_track=positive,
-        torque_limit=st.none() | positive,
-    ),
-    controller=st.builds(
-        ControllerConfig,
-        kind=st.sampled_from(["bioinspired", "conventional"]),
-        c1=positive, c2=positive, c3=positive, c4=positive, c5=positive,
-        a1=positive, b1=positive, d1=positive,
-    ),
-    initial=st.builds(
-        InitialConfig,
-        pose=st.lists(finite, min_size=3, max_size=3),
-        twist=st.lists(finite, min_size=2, max_size=2),
-    ),
-    sim=sim_configs(),
-)
+@st.composite
+def psd_matrices(draw, n, definite=False):
+    """Symmetric, diagonally dominant (so PSD by Gershgorin), PD with a margin if asked."""
+    size = st.floats(min_value=0.0, max_value=1e3)
+    a = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i):
+            a[i][j] = a[j][i] = draw(st.floats(min_value=-1e3, max_value=1e3))
+    for i in range(n):
+        margin = draw(st.floats(min_value=1e-3, max_value=1e3) if definite else size)
+        a[i][i] = sum(abs(a[i][j]) for j in range(n) if j != i) + margin
+    return a
+
+
+@st.composite
+def scenarios(draw):
+    sim = draw(sim_configs())
+    steps = sim.n_steps
+    # A rate of 1/(m·dt) gives a reading every m steps.
+    rate = st.none() | st.integers(min_value=1, max_value=100).map(lambda m: 1.0 / (m * sim.dt))
+    probability = st.floats(min_value=0.0, max_value=1.0)
+    std = st.floats(min_value=0.0, max_value=1e3)
+    latency = st.integers(min_value=0, max_value=steps - 1)
+    kinds = ["oracle"] if sim.mode == "kinematic" else ["ukf", "ekf", "oracle"]
+    return Scenario(
+        name=draw(st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", min_size=1,
+                          max_size=20)),
+        description=draw(st.text(max_size=50)),
+        robot=draw(st.builds(
+            RobotConfig,
+            mass=positive,
+            inertia=positive,
+            wheel_radius=positive,
+            half_track=positive,
+            torque_limit=st.none() | positive,
+        )),
+        controller=draw(st.builds(
+            ControllerConfig,
+            kind=st.sampled_from(["bioinspired", "conventional"]),
+            c1=positive, c2=positive, c3=positive, c4=positive, c5=positive,
+            a1=positive, b1=positive, d1=positive,
+        )),
+        initial=draw(st.builds(
+            InitialConfig,
+            pose=st.lists(finite, min_size=3, max_size=3),
+            twist=st.lists(finite, min_size=2, max_size=2),
+        )),
+        estimator=draw(st.builds(
+            EstimatorConfig,
+            kind=st.sampled_from(kinds),
+            velocity_filter=st.sampled_from(["kf", "none"]),
+            alpha=st.floats(min_value=0.0, max_value=1.0, exclude_min=True),
+            beta=st.floats(min_value=0.0, max_value=1e3),
+            kappa=st.floats(min_value=-3.0, max_value=1e3, exclude_min=True),
+            kf_q=st.none() | psd_matrices(2),
+            kf_r=psd_matrices(2, definite=True),
+            pose_q=st.none() | psd_matrices(3),
+            pose_r=psd_matrices(3, definite=True),
+            initial_pose=st.none() | st.lists(finite, min_size=3, max_size=3),
+            initial_pose_std=st.lists(std, min_size=3, max_size=3),
+            initial_twist=st.none() | st.lists(finite, min_size=2, max_size=2),
+            initial_twist_std=st.lists(std, min_size=2, max_size=2),
+            gate_probability=st.none() | st.floats(
+                min_value=0.0, max_value=1.0, exclude_min=True, exclude_max=True),
+        )),
+        sensors=draw(st.builds(
+            SensorsConfig,
+            v_std=std, omega_std=std, twist_rate=rate, twist_dropout=probability,
+            twist_outlier_probability=probability, twist_outlier_size=std,
+            twist_latency=latency,
+            pose_std=std, heading_std=std, pose_rate=rate, pose_dropout=probability,
+            pose_outlier_probability=probability, pose_outlier_size=std,
+            pose_latency=latency,
+        )),
+        noise=draw(st.builds(
+            NoiseConfig, enabled=st.booleans(), accel_std=std, angular_accel_std=std,
+        )),
+        sim=sim,
+    )
 
 
 @pytest.mark.filterwarnings("ignore::neurotrack.scenario.StabilityWarning")
-@given(scenarios)
+@given(scenarios())
 def test_random_scenarios_round_trip(scenario):
     with tempfile.TemporaryDirectory() as directory:
         assert roundtrip(scenario, Path(directory)) == scenario
@@ -388,7 +452,7 @@ def test_every_problem_is_listed_on_its_own_line():
         ({"robot.torque_limit": 0.0}, "robot.torque_limit"),
         ({"reference.speed": -1.0}, "reference.speed"),
         ({"name": "../up"}, "name"),
-        ({"estimator.kind": "ukf"}, "oracle"),
+        ({"estimator.kind": "kalman"}, "estimator.kind"),
     ],
 )
 def test_invalid_values_are_rejected(overrides, expected):
@@ -438,3 +502,347 @@ def test_directory_in_cwd_named_like_a_preset_does_not_shadow_it(tmp_path, monke
     monkeypatch.chdir(tmp_path)
     (tmp_path / "report").mkdir()
     assert load_scenario("report").name == "report"
+
+
+# --- estimation: estimator, sensors, noise -----------------------------------------------
+
+
+def message(overrides: dict, preset: str = "report") -> str:
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(preset, overrides)
+    return str(info.value)
+
+
+def test_estimation_defaults():
+    s = Scenario()
+    e = s.estimator
+    assert (e.kind, e.velocity_filter) == ("ukf", "kf")
+    assert (e.alpha, e.beta, e.kappa) == (1.0, 2.0, 0.0)
+    assert (e.kf_q, e.kf_r, e.pose_q, e.pose_r) == (None, None, None, None)
+    assert e.initial_pose is None and e.initial_twist is None
+    assert e.initial_pose_std == [0.1, 0.1, 0.05] and e.initial_twist_std == [0.1, 0.1]
+    assert e.gate_probability is None
+    assert s.sensors == SensorsConfig(
+        v_std=0.02, omega_std=0.02, twist_rate=None, twist_dropout=0.0,
+        twist_outlier_probability=0.0, twist_outlier_size=10.0, twist_latency=0,
+        pose_std=0.02, heading_std=0.01, pose_rate=10.0, pose_dropout=0.0,
+        pose_outlier_probability=0.0, pose_outlier_size=10.0, pose_latency=0,
+    )
+    assert s.noise == NoiseConfig(enabled=True, accel_std=0.05, angular_accel_std=0.05)
+    assert (s.pose_period_steps, s.twist_period_steps) == (10, 1)
+    assert list(Scenario.model_fields).index("sensors") == (
+        list(Scenario.model_fields).index("estimator") + 1
+    )
+
+
+def test_estimation_presets():
+    report = load_scenario("report")
+    assert (report.estimator.kind, report.estimator.velocity_filter) == ("ukf", "kf")
+    assert report.sensors == SensorsConfig() and report.noise == NoiseConfig()
+    assert report.estimator == EstimatorConfig()
+    jump = load_scenario("velocity_jump")
+    assert jump.estimator.kind == "oracle" and jump.noise.enabled is False
+
+
+SPD = {
+    "estimator.kf_q": [[0.0, 0.0], [0.0, 0.0]],
+    "estimator.kf_r": [[0.04, 0.01], [0.01, 0.04]],
+    "estimator.pose_q": [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 0.0]],
+    "estimator.pose_r": [[4e-4, 1e-4, 0.0], [1e-4, 4e-4, 0.0], [0.0, 0.0, 1e-4]],
+}
+
+
+@pytest.mark.parametrize("key", list(SPD))
+def test_symmetric_positive_matrices_are_accepted(key):
+    s = load_scenario("report", {key: SPD[key]})
+    assert getattr(s.estimator, key.split(".")[1]) == SPD[key]
+
+
+def test_integer_entries_are_numbers():
+    s = load_scenario("report", {"estimator.kf_q": [[1, 0], [0, 1]]})
+    assert s.estimator.kf_q == [[1.0, 0.0], [0.0, 1.0]]
+
+
+@pytest.mark.parametrize(
+    "key, value, expected",
+    [
+        ("estimator.kf_q", [[1.0, 0.5], [0.0, 1.0]],
+         "must be a symmetric positive semi-definite 2×2 matrix; it is not symmetric"),
+        ("estimator.pose_q", [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1e-9, 1.0]],
+         "must be a symmetric positive semi-definite 3×3 matrix; it is not symmetric"),
+        ("estimator.pose_q", [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+         "must be a symmetric positive semi-definite 3×3 matrix; its smallest eigenvalue is -1"),
+        ("estimator.kf_q", [[-1e-6, 0.0], [0.0, 1.0]], "smallest eigenvalue is -1e-06"),
+        ("estimator.pose_r", [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+         "must be a symmetric positive definite 3×3 matrix (its inverse is used); "
+         "its smallest eigenvalue is -1"),
+        ("estimator.kf_r", [[1.0, 0.0], [0.0, 0.0]],
+         "must be a symmetric positive definite 2×2 matrix (its inverse is used); "
+         "its smallest eigenvalue is 0"),
+        ("estimator.pose_r", [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]],
+         "positive definite 3×3 matrix"),
+        ("estimator.kf_q", [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+         "expected a 2×2 matrix (a list of 2 lists of 2 numbers)"),
+        ("estimator.kf_r", [[1.0, 0.0], [0.0]], "expected a 2×2 matrix"),
+        ("estimator.kf_q", [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]], "expected a 2×2 matrix"),
+        ("estimator.kf_q", [[1.0, 0.0]], "expected a 2×2 matrix"),
+        ("estimator.kf_q", [1.0, 0.0, 0.0, 1.0], "expected a 2×2 matrix"),
+        ("estimator.pose_q", [[1.0, 0.0], [0.0, 1.0]],
+         "expected a 3×3 matrix (a list of 3 lists of 3 numbers)"),
+        ("estimator.pose_r", "diag", "expected a 3×3 matrix"),
+        ("estimator.pose_r", 1.0, "expected a 3×3 matrix"),
+    ],
+)
+def test_bad_matrices_are_rejected(key, value, expected):
+    text = message({key: value})
+    line = next(line for line in text.splitlines() if line.startswith(f"  {key}:"))
+    assert expected in line
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("key", list(SPD))
+def test_non_finite_matrix_entries_are_rejected(key, bad):
+    value = [row[:] for row in SPD[key]]
+    value[1][0] = bad
+    assert message({key: value}).splitlines()[1:] == [
+        f"  {key}[1][0]: must be a finite number (got {bad!r})"
+    ]
+
+
+def test_wrong_entry_type_names_the_entry():
+    text = message({"estimator.kf_q": [[1.0, "a"], [0.0, 1.0]]})
+    assert '  estimator.kf_q[0][1]: expected a number (got "a")' in text.splitlines()
+
+
+def test_measurement_covariance_must_be_definite_but_process_may_be_singular():
+    singular = [[1.0, 0.0], [0.0, 0.0]]
+    assert load_scenario("report", {"estimator.kf_q": singular}).estimator.kf_q == singular
+    assert "positive definite" in message({"estimator.kf_r": singular})
+
+
+def test_asymmetry_within_the_relative_tolerance_is_accepted():
+    # 1e-12·max(1, max|A|): 1e-9 is an asymmetry for unit entries but not at 1e4.
+    load_scenario("report", {"estimator.kf_q": [[1e4, 1.0], [1.0 + 1e-9, 1e4]]})
+    assert "not symmetric" in message({"estimator.kf_q": [[1.0, 0.0], [1e-9, 1.0]]})
+
+
+@given(
+    angle=st.floats(min_value=0.0, max_value=math.pi),
+    big=st.floats(min_value=1e-3, max_value=1e3),
+    small=st.floats(min_value=-1e3, max_value=1e3).filter(lambda x: abs(x) > 1e-3),
+)
+def test_a_2x2_matrix_is_accepted_exactly_when_its_eigenvalues_are_not_negative(
+    angle, big, small
+):
+    c, s_ = math.cos(angle), math.sin(angle)
+    off = (big - small) * c * s_
+    matrix = [[big * c * c + small * s_ * s_, off], [off, big * s_ * s_ + small * c * c]]
+    if small > 0:
+        assert EstimatorConfig(kf_q=matrix, kf_r=matrix).kf_q == matrix
+    else:
+        with pytest.raises(ValueError, match="smallest eigenvalue"):
+            EstimatorConfig(kf_q=matrix)
+
+
+def test_ukf_spread_parameters():
+    for overrides, expected in [
+        ({"estimator.alpha": 0.0}, "estimator.alpha: must be > 0"),
+        ({"estimator.alpha": 1.5}, "estimator.alpha: must be <= 1"),
+        ({"estimator.beta": -1.0}, "estimator.beta: must be >= 0"),
+        ({"estimator.kappa": -3.0}, "estimator.kappa: must satisfy 3 + kappa > 0"),
+        ({"estimator.kappa": -4}, "estimator.kappa"),
+    ]:
+        assert expected in message(overrides)
+    s = load_scenario("report", {"estimator.alpha": 1e-3, "estimator.kappa": -2.5})
+    assert (s.estimator.alpha, s.estimator.kappa) == (1e-3, -2.5)
+
+
+@pytest.mark.parametrize("p", [0.0, 1.0, -0.5, 1.5])
+def test_gate_probability_is_open_unit_interval(p):
+    assert "estimator.gate_probability: must be" in message({"estimator.gate_probability": p})
+
+
+def test_gate_probability_inside_the_interval():
+    s = load_scenario("report", {"estimator.gate_probability": 0.99})
+    assert s.estimator.gate_probability == 0.99
+
+
+@pytest.mark.parametrize(
+    "key, value, expected",
+    [
+        ("estimator.initial_pose", [1.0, 2.0], "expected a list of 3 numbers"),
+        ("estimator.initial_twist", [1.0, 2.0, 3.0], "expected a list of 2 numbers"),
+        ("estimator.initial_pose_std", [0.1, -0.1, 0.0], None),
+        ("estimator.initial_twist_std", [-0.1, 0.1], None),
+    ],
+)
+def test_initial_estimate_shapes_and_stds(key, value, expected):
+    text = message({key: value})
+    assert key in text
+    if expected is None:
+        assert "must be >= 0" in text
+    else:
+        assert expected in text
+
+
+def test_initial_estimate_accepted():
+    e = load_scenario("report", {"estimator.initial_pose": [1.0, -0.5, 0.1],
+                                 "estimator.initial_twist": [0.0, 0.0],
+                                 "estimator.initial_pose_std": [0.0, 0.0, 0.0]}).estimator
+    assert e.initial_pose == [1.0, -0.5, 0.1] and e.initial_twist == [0.0, 0.0]
+
+
+STD_KEYS = ["sensors.v_std", "sensors.omega_std", "sensors.pose_std", "sensors.heading_std",
+            "sensors.twist_outlier_size", "sensors.pose_outlier_size", "noise.accel_std",
+            "noise.angular_accel_std"]
+PROBABILITY_KEYS = ["sensors.twist_dropout", "sensors.twist_outlier_probability",
+                    "sensors.pose_dropout", "sensors.pose_outlier_probability"]
+
+
+@pytest.mark.parametrize("key", STD_KEYS)
+def test_negative_std_is_rejected(key):
+    assert f"  {key}: must be >= 0 (got -0.1)" in message({key: -0.1}).splitlines()
+
+
+@pytest.mark.parametrize("key", PROBABILITY_KEYS)
+def test_probabilities_outside_the_unit_interval_are_rejected(key):
+    assert f"  {key}: must be <= 1 (got 1.5)" in message({key: 1.5}).splitlines()
+    assert f"  {key}: must be >= 0 (got -0.1)" in message({key: -0.1}).splitlines()
+
+
+@pytest.mark.parametrize("key", PROBABILITY_KEYS)
+def test_probabilities_at_the_ends_are_accepted(key):
+    section, name = key.split(".")
+    for p in (0.0, 1.0):
+        assert getattr(load_scenario("report", {key: p}).sensors, name) == p
+
+
+@pytest.mark.parametrize("key", ["sensors.twist_latency", "sensors.pose_latency"])
+def test_latency_is_a_step_count_shorter_than_the_run(key):
+    name = key.split(".")[1]
+    assert getattr(load_scenario("report", {key: 3}).sensors, name) == 3
+    assert f"  {key}: must be >= 0 (got -1)" in message({key: -1}).splitlines()
+    assert f"{key}: expected an integer" in message({key: 1.0})
+    # report: 30 s at dt = 0.01 s is 3000 steps.
+    assert getattr(load_scenario("report", {key: 2999}).sensors, name) == 2999
+    assert f"{key}: must be < the number of steps of the run (3,000)" in message({key: 3000})
+
+
+def test_noise_enabled_is_a_boolean():
+    assert load_scenario("report", {"noise.enabled": False}).noise.enabled is False
+    assert "  noise.enabled: expected true or false (got 1)" in message(
+        {"noise.enabled": 1}).splitlines()
+
+
+@pytest.mark.parametrize(
+    "key, rate, dt, steps",
+    [
+        ("sensors.pose_rate", 10.0, 0.01, 10),
+        ("sensors.pose_rate", 100.0, 0.01, 1),
+        ("sensors.twist_rate", 50, 0.01, 2),
+        ("sensors.twist_rate", 1.0 / 0.3, 0.1, 3),
+        ("sensors.pose_rate", 0.5, 0.01, 200),
+    ],
+)
+def test_rates_giving_whole_steps_are_accepted(key, rate, dt, steps):
+    s = load_scenario("report", {key: rate, "sim.dt": dt})
+    assert getattr(s, key.split(".")[1].replace("rate", "period_steps")) == steps
+
+
+@pytest.mark.parametrize(
+    "key, rate, dt, examples",
+    [
+        ("sensors.pose_rate", 30.0, 0.01, "e.g. 100, 50, 25, 20, 10 Hz for dt = 0.01 s"),
+        ("sensors.pose_rate", 200.0, 0.01, "e.g. 100, 50, 25, 20, 10 Hz for dt = 0.01 s"),
+        ("sensors.twist_rate", 30.0, 0.01, "e.g. 100, 50, 25, 20, 10 Hz for dt = 0.01 s"),
+        ("sensors.twist_rate", 300.0, 0.002, "e.g. 500, 250, 125, 100, 50 Hz for dt = 0.002 s"),
+    ],
+)
+def test_rates_not_giving_whole_steps_are_rejected(key, rate, dt, examples):
+    text = message({key: rate, "sim.dt": dt})
+    line = next(line for line in text.splitlines() if line.startswith(f"  {key}:"))
+    assert "1/(rate·dt) must be a whole number >= 1" in line
+    assert examples in line
+    assert f"(got {rate!r})" in line
+
+
+def test_rate_must_be_positive():
+    assert "sensors.pose_rate: must be > 0" in message({"sensors.pose_rate": 0.0})
+
+
+def test_pose_rate_none_means_every_step_and_round_trips(tmp_path):
+    s = load_scenario("report", {"sensors.pose_rate": NONE_WORD})
+    assert s.sensors.pose_rate is None and s.pose_period_steps == 1
+    assert 'pose_rate = "none"' in scenario_to_toml(s)
+    assert roundtrip(s, tmp_path) == s
+    assert 'sensors.pose_rate: expected a number, or "none"' in message(
+        {"sensors.pose_rate": "fast"})
+
+
+def test_every_unsettable_key_with_a_set_default_accepts_the_none_word():
+    # scenario_to_toml writes "none" for such keys, so each must read it back.
+    def models(model):
+        yield model
+        for field in model.model_fields.values():
+            for sub in getattr(field.annotation, "__args__", (field.annotation,)):
+                if isinstance(sub, type) and issubclass(sub, BaseModel):
+                    yield from models(sub)
+
+    found = []
+    for model in models(Scenario):
+        for name, field in model.model_fields.items():
+            optional = type(None) in getattr(field.annotation, "__args__", ())
+            if optional and field.default is not None and not field.is_required():
+                if field.default_factory is None:
+                    found.append(f"{model.__name__}.{name}")
+                    assert model.model_validate({name: NONE_WORD}).__dict__[name] is None
+    assert "SensorsConfig.pose_rate" in found
+
+
+@pytest.mark.parametrize("kind", ["ukf", "ekf"])
+def test_kinematic_mode_needs_the_oracle(kind):
+    text = message({"sim.mode": "kinematic", "estimator.kind": kind})
+    assert text.splitlines()[1:] == [
+        "  sim.mode: the kinematic loop (v = v_r, ω = ω_r) is the stability argument's "
+        'ideal loop and reads the true state; set estimator.kind = "oracle" (got '
+        f'estimator.kind = "{kind}") (got "kinematic")'
+    ]
+    s = load_scenario("report", {"sim.mode": "kinematic", "estimator.kind": "oracle"})
+    assert s.sim.mode == "kinematic"
+
+
+def test_cross_section_errors_carry_the_key_in_python_too():
+    with pytest.raises(ValidationError) as info:
+        Scenario(sim=SimConfig(mode="kinematic"))
+    assert [e["loc"] for e in info.value.errors()] == [("sim", "mode")]
+
+
+def test_every_cross_section_problem_is_listed():
+    text = message({"sim.mode": "kinematic", "sensors.pose_rate": 30.0,
+                    "sensors.twist_latency": 5000})
+    keys = [line.split(":")[0].strip() for line in text.splitlines()[1:]]
+    assert keys == ["sim.mode", "sensors.pose_rate", "sensors.twist_latency"]
+
+
+@pytest.mark.parametrize("std", ["sensors.v_std", "sensors.omega_std", "sensors.pose_std",
+                                 "sensors.heading_std"])
+def test_zero_sensor_std_is_a_perfect_sensor(std):
+    # The derived measurement covariance is floored (neurotrack.simulate.VARIANCE_FLOOR).
+    assert getattr(load_scenario("report", {std: 0.0}).sensors, std.split(".")[1]) == 0.0
+
+
+def test_matrices_round_trip(tmp_path):
+    s = load_scenario("report", {
+        **SPD,
+        "estimator.initial_pose": [1.0, 2.0, 0.5],
+        "estimator.gate_probability": 0.999,
+        "sensors.twist_rate": 50.0,
+        "sensors.pose_rate": 5.0,
+        "noise.enabled": False,
+    })
+    text = scenario_to_toml(s)
+    assert "kf_r = [[0.04, 0.01], [0.01, 0.04]]" in text
+    again = roundtrip(s, tmp_path)
+    assert again == s
+    assert again.estimator.pose_r == SPD["estimator.pose_r"]
+    assert scenario_to_toml(again) == text

@@ -13,8 +13,12 @@ from neurotrack import load_scenario, simulate
 from neurotrack.control.tracking_error import error_rates, tracking_error
 
 
+IDEAL = {"estimator.kind": "oracle", "noise.enabled": False}
+
+
 def _run(preset="report", **overrides):
-    return simulate(load_scenario(preset, overrides=overrides))
+    """A run of the ideal loop: the controller reads the true state, no noise."""
+    return simulate(load_scenario(preset, overrides={**IDEAL, **overrides}))
 
 
 @pytest.mark.parametrize("controller", ["bioinspired", "conventional"])
@@ -25,7 +29,8 @@ def test_noise_free_runs_converge(reference, controller):
     m = r.metrics()
     assert m["final_position_error"] < 1e-3
     assert abs(r["e_theta"][-1]) < 1e-3
-    assert np.isfinite(r.data[:, :]).all()
+    for col in ("x", "y", "theta", "v", "omega", "v_cmd", "omega_cmd", "tau_r", "tau_l"):
+        assert np.isfinite(r[col]).all()
 
 
 def test_velocity_errors_decay_at_c4_and_c5():
@@ -84,7 +89,7 @@ def test_neuron_stays_in_bounds(pose, mode, bound):
 def test_kinematic_rk4_converges_at_order_four():
     def final(dt):
         r = _run(**{"sim.mode": "kinematic", "controller.kind": "conventional",
-                    "sim.dt": dt, "sim.duration": 4.0})
+                    "sim.dt": dt, "sim.duration": 4.0, "sensors.pose_rate": None})
         return np.array([r["x"][-1], r["y"][-1], r["theta"][-1]])
 
     a, b, c = final(0.04), final(0.02), final(0.01)
@@ -101,10 +106,17 @@ def test_bioinspired_removes_the_start_up_jump():
     assert bio["final_position_error"] < 1e-3 and conv["final_position_error"] < 1e-3
 
 
-def test_same_seed_same_result_bit_for_bit():
-    a = _run(**{"sim.seed": 7, "sim.duration": 5.0})
-    b = _run(**{"sim.seed": 7, "sim.duration": 5.0})
+@pytest.mark.parametrize("estimator", ["ukf", "ekf", "oracle"])
+def test_same_seed_same_result_bit_for_bit(estimator):
+    """The full noisy loop: same seed, same bits; another seed, other noise."""
+    def run(seed):
+        return simulate(load_scenario("report", overrides={
+            "sim.seed": seed, "sim.duration": 5.0, "estimator.kind": estimator,
+            "sensors.pose_dropout": 0.2, "sensors.pose_outlier_probability": 0.1}))
+
+    a, b, c = run(7), run(7), run(8)
     assert a.data.tobytes() == b.data.tobytes()
+    assert not np.array_equal(a["x"], c["x"])
 
 
 def test_torque_limit_is_respected():

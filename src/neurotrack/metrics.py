@@ -18,12 +18,67 @@ METRIC_UNITS = {
     "peak_torque": "N·m",
     "control_effort": "N²·m²·s",
     "settling_time": "s",
+    "pose_estimate_rmse": "m",
+    "pose_measurement_rmse": "m",
+    "heading_estimate_rmse": "rad",
+    "heading_measurement_rmse": "rad",
+    "velocity_estimate_rmse": "m/s",
+    "velocity_measurement_rmse": "m/s",
+    "angular_velocity_estimate_rmse": "rad/s",
+    "angular_velocity_measurement_rmse": "rad/s",
+    "nees_mean": "—",
+    "nis_mean": "—",
+    "rejected_readings": "count",
+    "covariance_repairs": "count",
 }
 """Every metric of :func:`compute_metrics` with its unit."""
 
 
 def _max_jump(cmd: np.ndarray, initial: float) -> float:
     return float(np.max(np.abs(np.diff(cmd, prepend=initial))))
+
+
+def _rms(values: np.ndarray) -> float | None:
+    """Root mean square over the finite entries; None when there are none."""
+    values = values[np.isfinite(values)]
+    return float(math.sqrt(np.mean(values ** 2))) if values.size else None
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _nanmean(values: np.ndarray) -> float | None:
+    values = values[np.isfinite(values)]
+    return float(np.mean(values)) if values.size else None
+
+
+def estimation_metrics(result) -> dict[str, float | None]:
+    """Estimation accuracy and filter health of a run.
+
+    RMS over all steps of the estimate's error against the truth (position error
+    √(Δx² + Δy²), heading, v, ω), and over the readings that arrived of the reading's
+    error against the truth at its arrival (what a controller fed the raw readings
+    would see); ``nees_mean`` and ``nis_mean`` (mean NEES of the pose over all steps,
+    mean NIS over the pose readings processed; None with the oracle);
+    ``rejected_readings`` (χ² gate) and ``covariance_repairs`` (totals).
+    """
+    x, y, th = result["x"], result["y"], result["theta"]
+    v, w = result["v"], result["omega"]
+    return {
+        "pose_estimate_rmse": _rms(np.hypot(x - result["x_hat"], y - result["y_hat"])),
+        "pose_measurement_rmse": _rms(np.hypot(x - result["z_x"], y - result["z_y"])),
+        "heading_estimate_rmse": _rms(_wrap(th - result["theta_hat"])),
+        "heading_measurement_rmse": _rms(_wrap(th - result["z_theta"])),
+        "velocity_estimate_rmse": _rms(v - result["v_hat"]),
+        "velocity_measurement_rmse": _rms(v - result["z_v"]),
+        "angular_velocity_estimate_rmse": _rms(w - result["omega_hat"]),
+        "angular_velocity_measurement_rmse": _rms(w - result["z_omega"]),
+        "nees_mean": _nanmean(result["nees"]),
+        "nis_mean": _nanmean(result["nis"]),
+        "rejected_readings": int(np.sum(result["rejected"])),
+        "covariance_repairs": int(np.sum(result["repairs"])),
+    }
 
 
 def compute_metrics(result) -> dict[str, float | None]:
@@ -45,7 +100,8 @@ def compute_metrics(result) -> dict[str, float | None]:
         step, so the integral is the sum over the steps applied), both ``None`` in the
         kinematic mode; ``settling_time``: the first time after which the position error
         stays at or below ``metrics.settling_tolerance`` (``None`` if it never does).
-        Units in :data:`METRIC_UNITS`.
+        Then the estimation metrics of :func:`estimation_metrics`.  Units in
+        :data:`METRIC_UNITS`.
     """
     scenario = result.scenario
     pos_err = np.hypot(result["e_d"], result["e_l"])
@@ -79,4 +135,5 @@ def compute_metrics(result) -> dict[str, float | None]:
         "control_effort": effort,
         "settling_time": settling,
     }
+    out.update(estimation_metrics(result))
     return out

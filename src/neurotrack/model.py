@@ -106,8 +106,10 @@ def saturate_torques(tau_r, tau_l, limit):
 
 
 @njit(cache=True)
-def dynamics_rhs(t, z, tau_r, tau_l, robot, dist):
+def dynamics_rhs(t, z, tau_r, tau_l, robot, dist, a_v, a_w):
     """Right-hand side of the dynamic plant, report eqs. (26) and (28) corrected.
+
+    v̇ and ω̇ carry the step's random process accelerations a_v, a_w on top of (28).
 
     Parameters
     ----------
@@ -119,6 +121,8 @@ def dynamics_rhs(t, z, tau_r, tau_l, robot, dist):
         Wheel torques held over the step, N·m.
     robot : Robot
     dist : Disturbance
+    a_v, a_w : float
+        Process-noise accelerations held over the step, m/s², rad/s².
 
     Returns
     -------
@@ -128,4 +132,4 @@ def dynamics_rhs(t, z, tau_r, tau_l, robot, dist):
     xd, yd, thd = unicycle_rates(z[2], z[3], z[4])
     force, moment = disturbance_wrench(dist, t)
     vd, wd = body_acceleration(tau_r, tau_l, force, moment, robot)
-    return xd, yd, thd, vd, wd, 0.0
+    return xd, yd, thd, vd + a_v, wd + a_w, 0.0

@@ -30,8 +30,14 @@ KINEMATIC = 1
 RK4 = 0
 EULER = 1
 
-# Estimators: only the oracle (controller reads the true state) so far.
+# Pose estimators: the oracle (the controller reads the true state), UKF or EKF.
 ORACLE = 0
+UKF = 1
+EKF = 2
+
+# Velocity filters: the KF on [v, ω], or none (the latest raw reading is used).
+VEL_KF = 0
+VEL_NONE = 1
 
 # Disturbance shapes (generalized disturbance of report eq. 27).
 DIST_NONE = 0
@@ -162,7 +168,7 @@ class Sim(NamedTuple):
     integrator : int
         ``RK4`` or ``EULER``.
     estimator : int
-        ``ORACLE`` so far.
+        ``ORACLE``, ``UKF`` or ``EKF`` (a copy of ``Estimator.kind``).
     """
 
     dt: float
@@ -170,3 +176,57 @@ class Sim(NamedTuple):
     mode: int = DYNAMIC
     integrator: int = RK4
     estimator: int = ORACLE
+
+
+class Estimator(NamedTuple):
+    """Filter configuration (report eqs. 3-24, 37-44 corrected).
+
+    Attributes
+    ----------
+    kind : int
+        Pose filter: ``ORACLE``, ``UKF`` or ``EKF``.
+    velocity_filter : int
+        ``VEL_KF`` or ``VEL_NONE``.
+    wm, wc : ndarray, shape (7,)
+        UKF mean and covariance weights.
+    n_plus_lambda : float
+        n + λ of the scaled sigma points.
+    kf_b : ndarray, shape (2, 2)
+        KF input matrix M̄⁻¹B̄ Δt.
+    kf_q, kf_r : ndarray, shape (2, 2)
+        KF process and measurement noise covariances, (m/s)², (rad/s)².
+    pose_q, pose_r : ndarray, shape (3, 3)
+        Pose filter process (per step) and measurement noise covariances, m², m², rad².
+    pose_q_input : ndarray, shape (2,)
+        When not all zero, the pose process noise is instead derived each step from the
+        velocity input's error: Q_k = G(θ̂) diag(pose_q_input) G(θ̂)ᵀ + ``pose_q``, with
+        G = [[cos θ̂, 0], [sin θ̂, 0], [0, 1]]; (m², rad²) per step.
+    gate_twist, gate_pose : float
+        χ² thresholds on the NIS; ``inf`` disables gating.
+    pose0 : ndarray, shape (3,)
+        Initial pose estimate.
+    pose_cov0 : ndarray, shape (3, 3)
+        Its covariance.
+    twist0 : ndarray, shape (2,)
+        Initial twist estimate.
+    twist_cov0 : ndarray, shape (2, 2)
+        Its covariance.
+    """
+
+    kind: int
+    velocity_filter: int
+    wm: np.ndarray
+    wc: np.ndarray
+    n_plus_lambda: float
+    kf_b: np.ndarray
+    kf_q: np.ndarray
+    kf_r: np.ndarray
+    pose_q: np.ndarray
+    pose_r: np.ndarray
+    pose_q_input: np.ndarray
+    gate_twist: float
+    gate_pose: float
+    pose0: np.ndarray
+    pose_cov0: np.ndarray
+    twist0: np.ndarray
+    twist_cov0: np.ndarray

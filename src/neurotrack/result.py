@@ -16,8 +16,23 @@ v_cmd_dot, …       its analytic time derivative                            m/s
 tau_r, tau_l       wheel torques after saturation (55, 56); NaN in the     N·m
                    kinematic mode, which has no dynamics
 v_s                shunting neuron state (51); 0 for the conventional law  m/s
-V1, V2             Lyapunov functions (52), (59)                           —
+V1, V2             Lyapunov functions (52), (59) of the true errors        —
+x_hat … omega_hat  what the controller sees: the estimates (the truth      m, rad, …
+                   with the oracle estimator)
+z_x … z_omega      the readings that reached the filters at this step;     m, rad, …
+                   NaN where none came
+P_xx … P_ww        diagonal of the pose and twist filter covariances       m², rad², …
+                   (0 with the oracle)
+nees               normalised estimation error squared of the pose         —
+                   (NaN with the oracle)
+nis                normalised innovation squared of a pose reading         —
+                   (NaN where none came)
+rejected           readings rejected by the χ² gate at this step           count
+repairs            covariance repairs at this step                         count
 =================  ======================================================  =========
+
+The tracking errors e_d, e_l, e_theta are the true ones (truth against reference); the
+controller computes its own from the estimates.
 """
 
 from __future__ import annotations
@@ -38,6 +53,10 @@ COLUMNS = (
     "e_d", "e_l", "e_theta",
     "v_cmd", "omega_cmd", "v_cmd_dot", "omega_cmd_dot",
     "tau_r", "tau_l", "v_s", "V1", "V2",
+    "x_hat", "y_hat", "theta_hat", "v_hat", "omega_hat",
+    "z_x", "z_y", "z_theta", "z_v", "z_omega",
+    "P_xx", "P_yy", "P_thth", "P_vv", "P_ww",
+    "nees", "nis", "rejected", "repairs",
 )
 
 

@@ -1,8 +1,8 @@
 """Scenario files: schema, validation, presets.
 
 A scenario is everything one run needs: the robot, the reference to follow, the initial
-state, the controller and estimator, a disturbance, the loop settings and the metric
-settings. It is written as a TOML file with one table per section::
+state, the controller and estimator, the sensors, the noise, a disturbance, the loop
+settings and the metric settings. It is written as a TOML file with one table per section::
 
     name = "report"
 
@@ -17,7 +17,12 @@ Every section and every key may be left out; it then takes the default documente
 its model below. Presets are scenario files shipped in ``neurotrack/presets``.
 
 Array layouts and units: ``pose = [x, y, θ]`` in m, m, rad; ``twist = [v, ω]`` in m/s,
-rad/s; points and centres are ``[x, y]`` in m.
+rad/s; points and centres are ``[x, y]`` in m. A covariance matrix is a list of rows in
+the order of its vector, ``kf_q = [[q_v, 0.0], [0.0, q_ω]]``.
+
+TOML has no null: a key whose unset value (``None``) is its default is left out; the
+few keys with a set default that may also be unset (``sensors.pose_rate``) take the
+string ``"none"``.
 
 The models are frozen and strict: a value of the wrong type is an error, never
 converted (an integer is accepted where a float is expected), and non-finite numbers
@@ -38,9 +43,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, NamedTuple, Union, get_args, get_origin
 
+import numpy as np
 import tomli_w
 from pydantic import (
+    AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     ValidationError,
@@ -48,6 +56,7 @@ from pydantic import (
     model_validator,
 )
 from pydantic.fields import FieldInfo
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 MAX_STEPS = 5_000_000
 """Largest number of steps ``duration / dt`` a scenario may ask for (memory guard)."""
@@ -65,6 +74,86 @@ _CONFIG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=Fal
 
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
 Pose = Annotated[list[float], Field(min_length=3, max_length=3)]
+_Std = Annotated[float, Field(ge=0)]
+StdTwist = Annotated[list[_Std], Field(min_length=2, max_length=2)]
+StdPose = Annotated[list[_Std], Field(min_length=3, max_length=3)]
+
+NONE_WORD = "none"
+"""How a file or ``--set`` unsets a key whose default is set (TOML has no null)."""
+
+
+def _none_word(value: Any) -> Any:
+    return None if isinstance(value, str) and value == NONE_WORD else value
+
+
+_ACCEPTS_NONE_WORD = BeforeValidator(_none_word)
+Rate = Annotated[float | None, _ACCEPTS_NONE_WORD]
+"""A rate in Hz, or None for a reading every step; ``"none"`` in a file means None."""
+
+
+def _check_shape(n: int) -> Callable[[Any], Any]:
+    def check(value: Any) -> Any:
+        # Checked before the item types so that any wrong shape gets one plain message.
+        if not (
+            isinstance(value, list)
+            and len(value) == n
+            and all(isinstance(row, list) and len(row) == n for row in value)
+        ):
+            raise ValueError(f"expected a {n}×{n} matrix (a list of {n} lists of {n} numbers)")
+        return value
+
+    return check
+
+
+def _check_covariance(n: int, definite: bool) -> Callable[[list[list[float]]], Any]:
+    kind = "positive definite" if definite else "positive semi-definite"
+
+    def check(value: list[list[float]]) -> list[list[float]]:
+        a = np.array(value, dtype=float)
+        # The model config rejects non-finite entries first; this guards the maths below.
+        if not np.isfinite(a).all():
+            raise ValueError(f"must be a symmetric {kind} {n}×{n} matrix of finite numbers")
+        # Tolerances relative to the entries, so that covariances of any unit pass alike.
+        scale = max(1.0, float(np.abs(a).max()))
+        asymmetry = np.abs(a - a.T)
+        if asymmetry.max() > 1e-12 * scale:
+            i, j = np.unravel_index(int(asymmetry.argmax()), a.shape)
+            raise ValueError(
+                f"must be a symmetric {kind} {n}×{n} matrix; it is not symmetric: "
+                f"[{i}][{j}] = {_fmt(float(a[i, j]))} but [{j}][{i}] = {_fmt(float(a[j, i]))}"
+            )
+        smallest = float(np.linalg.eigvalsh(a).min())
+        if definite and not smallest > 0:
+            raise ValueError(
+                f"must be a symmetric {kind} {n}×{n} matrix (its inverse is used); its "
+                f"smallest eigenvalue is {smallest:.6g}"
+            )
+        if smallest < -1e-12 * scale:
+            raise ValueError(
+                f"must be a symmetric {kind} {n}×{n} matrix; its smallest eigenvalue "
+                f"is {smallest:.6g}"
+            )
+        return value
+
+    return check
+
+
+def _covariance(n: int, definite: bool) -> Any:
+    return Annotated[
+        list[list[float]],
+        BeforeValidator(_check_shape(n)),
+        AfterValidator(_check_covariance(n, definite)),
+    ]
+
+
+Matrix2 = _covariance(2, definite=False)
+"""A 2×2 covariance ``[[a, b], [b, c]]``: symmetric positive semi-definite."""
+Matrix2PD = _covariance(2, definite=True)
+"""A 2×2 covariance that must be positive definite (its inverse is used)."""
+Matrix3 = _covariance(3, definite=False)
+"""A 3×3 covariance, rows as lists: symmetric positive semi-definite."""
+Matrix3PD = _covariance(3, definite=True)
+"""A 3×3 covariance that must be positive definite (its inverse is used)."""
 
 
 def _zeros(n: int) -> Callable[[], list[float]]:
@@ -249,12 +338,150 @@ class ControllerConfig(BaseModel):
 
 
 class EstimatorConfig(BaseModel):
-    """What the controller sees of the state."""
+    """What the controller sees of the state: a KF on the twist, a UKF or EKF on the pose.
+
+    Covariance matrices are lists of rows, ``[[a, b], [b, c]]``; each must be symmetric
+    and positive semi-definite, and the measurement covariances ``kf_r`` and ``pose_r``
+    positive definite, since their inverse is used.
+    """
 
     model_config = _CONFIG
 
-    kind: Literal["oracle"] = Field(
-        "oracle", description="oracle: the controller sees the true state"
+    kind: Literal["ukf", "ekf", "oracle"] = Field(
+        "ukf",
+        description="pose filter: ukf (report eqs. 10-24), ekf, or oracle (the controller "
+        "reads the true state)",
+    )
+    velocity_filter: Literal["kf", "none"] = Field(
+        "kf",
+        description="twist filter: kf (report eqs. 37-42, τ as input), or none (the "
+        "controller uses the latest raw [v, ω] reading)",
+    )
+    alpha: float = Field(
+        1.0, gt=0, le=1, description="α, UKF sigma-point spread, 0 < α <= 1, dimensionless"
+    )
+    beta: float = Field(
+        2.0, ge=0, description="β, UKF prior-distribution weight (2 is optimal for a "
+        "Gaussian), dimensionless"
+    )
+    kappa: float = Field(
+        0.0, description="κ, UKF secondary scaling, dimensionless; 3 + κ > 0 (n = 3)"
+    )
+    kf_q: Matrix2 | None = Field(
+        None,
+        description="KF process noise covariance of [v, ω] per step, (m/s)², (rad/s)²; "
+        "None: derived from noise.accel_std and noise.angular_accel_std",
+    )
+    kf_r: Matrix2PD | None = Field(
+        None,
+        description="KF measurement noise covariance of the [v, ω] reading, (m/s)², "
+        "(rad/s)²; positive definite; None: derived from sensors.v_std, sensors.omega_std",
+    )
+    pose_q: Matrix3 | None = Field(
+        None,
+        description="UKF/EKF process noise covariance of [x, y, θ] per step, m², m², rad²; "
+        "None: the estimator's documented default",
+    )
+    pose_r: Matrix3PD | None = Field(
+        None,
+        description="UKF/EKF measurement noise covariance of the [x, y, θ] reading, m², m², "
+        "rad²; positive definite; None: derived from sensors.pose_std, sensors.heading_std",
+    )
+    initial_pose: Pose | None = Field(
+        None, description="initial pose estimate [x, y, θ], m, m, rad; None: the true pose"
+    )
+    initial_pose_std: StdPose = Field(
+        default_factory=lambda: [0.1, 0.1, 0.05],
+        description="std of the initial pose estimate [x, y, θ], m, m, rad, each >= 0",
+    )
+    initial_twist: Vec2 | None = Field(
+        None, description="initial twist estimate [v, ω], m/s, rad/s; None: the true twist"
+    )
+    initial_twist_std: StdTwist = Field(
+        default_factory=lambda: [0.1, 0.1],
+        description="std of the initial twist estimate [v, ω], m/s, rad/s, each >= 0",
+    )
+    gate_probability: float | None = Field(
+        None,
+        gt=0,
+        lt=1,
+        description="χ² innovation gate, 0 < p < 1, dimensionless: a reading whose NIS "
+        "exceeds the p-quantile of χ²(dim) is rejected; None: no gate",
+    )
+
+    @field_validator("kappa")
+    @classmethod
+    def _spread_is_positive(cls, kappa: float) -> float:
+        # n + λ = α²(n + κ) scales the sigma points; it must be positive (n = 3).
+        if not 3.0 + kappa > 0:
+            raise ValueError("must satisfy 3 + kappa > 0 (n = 3 pose states)")
+        return kappa
+
+
+class SensorsConfig(BaseModel):
+    """Velocity sensor (wheel encoders / IMU) and pose sensor (GPS / motion capture).
+
+    A rate must give a whole number of steps per reading, 1/(rate·dt); a latency is the
+    number of steps between taking a reading and the estimator receiving it. An outlier
+    replaces a reading's noise by ``outlier_size`` standard deviations in a random
+    direction.
+    """
+
+    model_config = _CONFIG
+
+    v_std: float = Field(0.02, ge=0, description="noise std of the v reading, m/s")
+    omega_std: float = Field(0.02, ge=0, description="noise std of the ω reading, rad/s")
+    twist_rate: Rate = Field(
+        None, gt=0, description='rate of the [v, ω] readings, Hz; None ("none"): every step'
+    )
+    twist_dropout: float = Field(
+        0.0, ge=0, le=1, description="probability that a [v, ω] reading is lost, in [0, 1]"
+    )
+    twist_outlier_probability: float = Field(
+        0.0, ge=0, le=1, description="probability that a [v, ω] reading is an outlier, in [0, 1]"
+    )
+    twist_outlier_size: float = Field(
+        10.0, ge=0, description="size of a [v, ω] outlier, in noise stds (σ)"
+    )
+    twist_latency: int = Field(0, ge=0, description="delay of the [v, ω] readings, steps")
+    pose_std: float = Field(0.02, ge=0, description="noise std of the x and y readings, m")
+    heading_std: float = Field(0.01, ge=0, description="noise std of the θ reading, rad")
+    pose_rate: Rate = Field(
+        10.0, gt=0, description='rate of the [x, y, θ] readings, Hz; None ("none"): every step'
+    )
+    pose_dropout: float = Field(
+        0.0, ge=0, le=1, description="probability that a pose reading is lost, in [0, 1]"
+    )
+    pose_outlier_probability: float = Field(
+        0.0, ge=0, le=1, description="probability that a pose reading is an outlier, in [0, 1]"
+    )
+    pose_outlier_size: float = Field(
+        10.0, ge=0, description="size of a pose outlier, in noise stds (σ)"
+    )
+    pose_latency: int = Field(0, ge=0, description="delay of the pose readings, steps")
+
+
+class NoiseConfig(BaseModel):
+    """Random effects of a run, all drawn from streams derived from ``sim.seed``."""
+
+    model_config = _CONFIG
+
+    enabled: bool = Field(
+        True,
+        description="false switches every random effect off: process noise, sensor noise, "
+        "dropouts and outliers",
+    )
+    accel_std: float = Field(
+        0.05,
+        ge=0,
+        description="std of a random linear acceleration drawn each step and held over it, "
+        "added to the plant's v̇, m/s²",
+    )
+    angular_accel_std: float = Field(
+        0.05,
+        ge=0,
+        description="std of a random angular acceleration drawn each step and held over it, "
+        "added to the plant's ω̇, rad/s²",
     )
 
 
@@ -354,6 +581,10 @@ class Scenario(BaseModel):
     estimator: EstimatorConfig = Field(
         default_factory=EstimatorConfig, description="state estimator"
     )
+    sensors: SensorsConfig = Field(
+        default_factory=SensorsConfig, description="velocity and pose sensors"
+    )
+    noise: NoiseConfig = Field(default_factory=NoiseConfig, description="random effects")
     disturbance: DisturbanceConfig = Field(
         default_factory=DisturbanceConfig, description="external disturbance"
     )
@@ -368,10 +599,99 @@ class Scenario(BaseModel):
             raise ValueError("must be a non-empty name without path separators")
         return name
 
+    @model_validator(mode="after")
+    def _sections_agree(self) -> Scenario:
+        problems = [
+            *self._kinematic_reads_the_truth(),
+            *self._rates_fit_the_step(),
+            *self._latencies_fit_the_run(),
+        ]
+        if problems:
+            raise ValidationError.from_exception_data(
+                "Scenario",
+                [
+                    InitErrorDetails(
+                        type=PydanticCustomError(_CROSS_SECTION, "{problem}", {"problem": text}),
+                        loc=tuple(key.split(".")),
+                        input=value,
+                    )
+                    for key, text, value in problems
+                ],
+            )
+        return self
+
+    def _kinematic_reads_the_truth(self) -> list[_Problem]:
+        if self.sim.mode != "kinematic" or self.estimator.kind == "oracle":
+            return []
+        return [_Problem(
+            "sim.mode",
+            "the kinematic loop (v = v_r, ω = ω_r) is the stability argument's ideal loop "
+            'and reads the true state; set estimator.kind = "oracle" (got estimator.kind = '
+            f"{_fmt(self.estimator.kind)})",
+            self.sim.mode,
+        )]
+
+    def _rates_fit_the_step(self) -> list[_Problem]:
+        dt, problems = self.sim.dt, []
+        for key in ("twist_rate", "pose_rate"):
+            rate = getattr(self.sensors, key)
+            if rate is None or _period_steps(rate, dt) is not None:
+                continue
+            examples = ", ".join(f"{1.0 / (m * dt):.6g}" for m in (1, 2, 4, 5, 10))
+            problems.append(_Problem(
+                f"sensors.{key}",
+                f"1/(rate·dt) = {1.0 / (rate * dt):.6g} steps per reading; 1/(rate·dt) "
+                f"must be a whole number >= 1; e.g. {examples} Hz for dt = {dt:g} s",
+                rate,
+            ))
+        return problems
+
+    def _latencies_fit_the_run(self) -> list[_Problem]:
+        return [
+            _Problem(
+                f"sensors.{key}",
+                f"must be < the number of steps of the run ({self.n_steps:,})",
+                getattr(self.sensors, key),
+            )
+            for key in ("twist_latency", "pose_latency")
+            if getattr(self.sensors, key) >= self.n_steps
+        ]
+
     @property
     def n_steps(self) -> int:
         """Number of steps of the run, round(duration / dt)."""
         return self.sim.n_steps
+
+    @property
+    def twist_period_steps(self) -> int:
+        """Steps between two [v, ω] readings, 1/(twist_rate·dt); 1 when the rate is None."""
+        rate = self.sensors.twist_rate
+        return 1 if rate is None else _period_steps(rate, self.sim.dt)
+
+    @property
+    def pose_period_steps(self) -> int:
+        """Steps between two pose readings, 1/(pose_rate·dt); 1 when the rate is None."""
+        rate = self.sensors.pose_rate
+        return 1 if rate is None else _period_steps(rate, self.sim.dt)
+
+
+_CROSS_SECTION = "scenario_cross_section"
+"""pydantic error type of a check that needs several sections."""
+
+
+class _Problem(NamedTuple):
+    key: str  # dotted key the problem is reported at
+    text: str  # what is wrong and how to fix it
+    value: Any  # the value at that key
+
+
+def _period_steps(rate: float, dt: float) -> int | None:
+    """The whole number of steps 1/(rate·dt) (tolerance 1e-9 relative), else None."""
+    k = 1.0 / (rate * dt)
+    whole = round(k)
+    if whole < 1 or abs(k - whole) > 1e-9 * k:
+        return None
+    return whole
 
 
 # ---------------------------------------------------------------------------------------
@@ -627,6 +947,9 @@ def validate_scenario(data: Mapping[str, Any], source: str) -> Scenario:
     ------
     ScenarioError
         Listing every problem on its own line as ``  <dotted.key>: <problem> (got <value>)``.
+        The checks across sections (sensor rates against ``sim.dt``, latencies against the
+        step count, ``sim.mode`` against ``estimator.kind``) run once every section is
+        valid on its own.
 
     Warns
     -----
@@ -693,10 +1016,19 @@ def _allowed_keys(where: _Where) -> str:
 
 
 def _item_type(annotation: Any) -> tuple[Any, list[Any]]:
+    annotation, _ = _unwrap(_strip_none(annotation))
     args = get_args(annotation) if get_origin(annotation) is list else ()
     if not args:
         return None, []
     return _unwrap(args[0])
+
+
+def _strip_none(annotation: Any) -> Any:
+    """``X | None`` -> ``X``; anything else unchanged."""
+    members = [a for a in get_args(annotation) if a is not type(None)]
+    if get_origin(annotation) is not Annotated and len(members) == 1 < len(get_args(annotation)):
+        return members[0]
+    return annotation
 
 
 def _unwrap(annotation: Any) -> tuple[Any, list[Any]]:
@@ -718,6 +1050,11 @@ def _expected(annotation: Any, metadata: list[Any]) -> str:
     """Plain-words description of what a value of this annotation looks like."""
     annotation, more = _unwrap(annotation)
     metadata = metadata + more
+    if _ACCEPTS_NONE_WORD in metadata:
+        members = [a for a in get_args(annotation) if a is not type(None)]
+        return " or ".join(_expected(m, []) for m in members) + f", or {_fmt(NONE_WORD)}"
+    if annotation is bool:
+        return "true or false"
     if annotation is float:
         return "a number"
     if annotation is int:
@@ -785,6 +1122,8 @@ def _describe_error(err: Mapping[str, Any]) -> str:
     elif kind in ("value_error", "assertion_error"):
         problem = str(err["ctx"]["error"])
         show_value = not isinstance(value, Mapping)
+    elif kind == _CROSS_SECTION:
+        problem = err["ctx"]["problem"]
     elif kind == "missing":
         problem, show_value = "missing", False
     elif where.annotation is not None and kind.endswith(
@@ -825,11 +1164,30 @@ def _toml_value(value: Any) -> str:
     return tomli_w.dumps({"v": value})[4:-1]
 
 
+def _toml_data(model: BaseModel) -> dict[str, Any]:
+    """A model's values by field, sections as nested dicts, ready for TOML.
+
+    TOML has no null: an unset optional setting (``None``) is left out when that is its
+    default, and written as ``"none"`` when its default is set (such keys accept it).
+    """
+    data: dict[str, Any] = {}
+    for key, field in type(model).model_fields.items():
+        value = getattr(model, key)
+        if isinstance(value, BaseModel):
+            data[key] = _toml_data(value)
+        elif value is not None:
+            data[key] = copy.deepcopy(value)
+        elif field.default is not None:
+            data[key] = NONE_WORD
+    return data
+
+
 def scenario_to_toml(scenario: Scenario) -> str:
     """Write a scenario as TOML with every setting spelled out.
 
-    Unset optional settings (``None``) are left out, since TOML has no null. Loading
-    the text with :func:`load_scenario` gives back an equal :class:`Scenario`.
+    Unset optional settings (``None``) are left out, since TOML has no null; one whose
+    default is set (``sensors.pose_rate``) is written as ``"none"``. Loading the text
+    with :func:`load_scenario` gives back an equal :class:`Scenario`.
 
     Parameters
     ----------
@@ -838,9 +1196,9 @@ def scenario_to_toml(scenario: Scenario) -> str:
     Returns
     -------
     str
-        TOML text, one table per section.
+        TOML text, one table per section; matrices are written as lists of rows.
     """
-    data = scenario.model_dump(exclude_none=True)
+    data = _toml_data(scenario)
     lines = ["# neurotrack scenario with every setting resolved"]
     tables = {k: v for k, v in data.items() if isinstance(v, dict)}
     for key, value in data.items():

@@ -28,6 +28,11 @@ from neurotrack.control.backstepping import (
 )
 from neurotrack.control.torque import lyapunov_v2, torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
+from neurotrack.estimation.ekf import ekf_predict
+from neurotrack.estimation.kalman import identity_update, kf_predict
+from neurotrack.estimation.linalg import spd_inverse
+from neurotrack.estimation.pose_model import ANGLE, input_noise_cov
+from neurotrack.estimation.unscented import sigma_weights, ukf_predict, ukf_update
 from neurotrack.model import dynamics_rhs, saturate_torques, unicycle_rates
 from neurotrack.params import (
     BIOINSPIRED,
@@ -37,17 +42,23 @@ from neurotrack.params import (
     DIST_SINUSOID,
     DIST_STEP,
     DYNAMIC,
+    EKF,
     EULER,
     KINEMATIC,
     ORACLE,
     RK4,
+    UKF,
+    VEL_KF,
+    VEL_NONE,
     Disturbance,
+    Estimator,
     Gains,
     Robot,
     Sim,
 )
 from neurotrack.reference import reference_from_config, reference_state
 from neurotrack.result import COLUMNS, Result
+from neurotrack.sensors import NoiseDraws, SensorParams, draw_noise, sensor_reading
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 # Column indices as module constants: numba freezes them into the compiled loop.
@@ -58,6 +69,12 @@ C_ED, C_EL, C_ETH = (_COL[c] for c in ("e_d", "e_l", "e_theta"))
 C_VC, C_WC, C_VCD, C_WCD = (_COL[c] for c in
                             ("v_cmd", "omega_cmd", "v_cmd_dot", "omega_cmd_dot"))
 C_TR, C_TL, C_VS, C_V1, C_V2 = (_COL[c] for c in ("tau_r", "tau_l", "v_s", "V1", "V2"))
+C_XH, C_YH, C_THH, C_VH, C_WH = (_COL[c] for c in
+                                 ("x_hat", "y_hat", "theta_hat", "v_hat", "omega_hat"))
+C_ZX, C_ZY, C_ZTH, C_ZV, C_ZW = (_COL[c] for c in ("z_x", "z_y", "z_theta", "z_v", "z_omega"))
+C_PXX, C_PYY, C_PTT, C_PVV, C_PWW = (_COL[c] for c in
+                                     ("P_xx", "P_yy", "P_thth", "P_vv", "P_ww"))
+C_NEES, C_NIS, C_REJ, C_REP = (_COL[c] for c in ("nees", "nis", "rejected", "repairs"))
 N_COLUMNS = len(COLUMNS)
 
 
@@ -66,7 +83,7 @@ class SimulationError(RuntimeError):
 
 
 @njit(cache=True)
-def closed_loop_rhs(t, z, tau_r, tau_l, robot, gains, ref, dist, mode):
+def closed_loop_rhs(t, z, tau_r, tau_l, a_v, a_w, robot, gains, ref, dist, mode):
     """Right-hand side of the plant being integrated.
 
     Dynamic mode: the robot dynamics (26), (28) with the torques held.  Kinematic mode:
@@ -81,6 +98,8 @@ def closed_loop_rhs(t, z, tau_r, tau_l, robot, gains, ref, dist, mode):
         (x, y, θ, v, ω, v_s), see ``neurotrack.model``.
     tau_r, tau_l : float
         Held wheel torques, N·m (dynamic mode).
+    a_v, a_w : float
+        Held process-noise accelerations, m/s², rad/s² (dynamic mode).
     robot, gains, ref, dist, mode
         The loop's configuration records.
 
@@ -98,7 +117,7 @@ def closed_loop_rhs(t, z, tau_r, tau_l, robot, gains, ref, dist, mode):
             vs_dot = shunting_rate(z[5], e_d, gains.a1, gains.b1, gains.d1)
         xd, yd, thd = unicycle_rates(z[2], v_r, w_r)
         return xd, yd, thd, 0.0, 0.0, vs_dot
-    return dynamics_rhs(t, z, tau_r, tau_l, robot, dist)
+    return dynamics_rhs(t, z, tau_r, tau_l, robot, dist, a_v, a_w)
 
 
 @njit(cache=True)
@@ -108,7 +127,7 @@ def _axpy(z, h, k):
 
 
 @njit(cache=True)
-def integrate_step(method, t, z, dt, tau_r, tau_l, robot, gains, ref, dist, mode):
+def integrate_step(method, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains, ref, dist, mode):
     """One step of the plant ODE: classical RK4 or forward Euler.
 
     RK4: z₊ = z + dt/6 (k1 + 2k2 + 2k3 + k4) with the stages at t, t + dt/2, t + dt/2,
@@ -122,7 +141,7 @@ def integrate_step(method, t, z, dt, tau_r, tau_l, robot, gains, ref, dist, mode
         Step start and length, s.
     z : tuple of 6 float
         State at t.
-    tau_r, tau_l, robot, gains, ref, dist, mode
+    tau_r, tau_l, a_v, a_w, robot, gains, ref, dist, mode
         As for :func:`closed_loop_rhs`.
 
     Returns
@@ -130,13 +149,14 @@ def integrate_step(method, t, z, dt, tau_r, tau_l, robot, gains, ref, dist, mode
     tuple of 6 float
         State at t + dt.
     """
-    k1 = closed_loop_rhs(t, z, tau_r, tau_l, robot, gains, ref, dist, mode)
+    args = (tau_r, tau_l, a_v, a_w, robot, gains, ref, dist, mode)
+    k1 = closed_loop_rhs(t, z, *args)
     if method == EULER:
         return _axpy(z, dt, k1)
     h = 0.5 * dt
-    k2 = closed_loop_rhs(t + h, _axpy(z, h, k1), tau_r, tau_l, robot, gains, ref, dist, mode)
-    k3 = closed_loop_rhs(t + h, _axpy(z, h, k2), tau_r, tau_l, robot, gains, ref, dist, mode)
-    k4 = closed_loop_rhs(t + dt, _axpy(z, dt, k3), tau_r, tau_l, robot, gains, ref, dist, mode)
+    k2 = closed_loop_rhs(t + h, _axpy(z, h, k1), *args)
+    k3 = closed_loop_rhs(t + h, _axpy(z, h, k2), *args)
+    k4 = closed_loop_rhs(t + dt, _axpy(z, dt, k3), *args)
     s = dt / 6.0
     return (z[0] + s * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
             z[1] + s * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
@@ -147,16 +167,52 @@ def integrate_step(method, t, z, dt, tau_r, tau_l, robot, gains, ref, dist, mode
 
 
 @njit(cache=True)
-def run_loop(robot, gains, ref, dist, sim, z0, log):
+def _arrival(params, k, hist, col, normal, faults, out):
+    """The reading that reaches the filter at step k, if any.
+
+    A sensor takes readings at steps j with j % period == 0; each arrives ``latency``
+    steps later.  ``hist`` holds the true state of the last steps (ring buffer by step
+    index), ``col`` is the first state column the sensor reads.
+    """
+    j = k - params.latency
+    if j < 0 or j % params.period != 0:
+        return False
+    d = out.shape[0]
+    return sensor_reading(hist[j % hist.shape[0], col:col + d], params, normal[j], faults[j],
+                          out)
+
+
+@njit(cache=True)
+def _nees(truth, mean, cov, inv, work):
+    e0 = truth[0] - mean[0]
+    e1 = truth[1] - mean[1]
+    e2 = wrap_angle(truth[2] - mean[2])
+    if not spd_inverse(cov, inv, work):
+        return math.nan
+    return (e0 * (inv[0, 0] * e0 + inv[0, 1] * e1 + inv[0, 2] * e2)
+            + e1 * (inv[1, 0] * e0 + inv[1, 1] * e1 + inv[1, 2] * e2)
+            + e2 * (inv[2, 0] * e0 + inv[2, 1] * e1 + inv[2, 2] * e2))
+
+
+@njit(cache=True)
+def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, draws,
+             z0, log):
     """The closed-loop time loop; fills ``log`` row by row.
+
+    Per step k: predict the filters from k-1 (KF with the applied torque, pose filter with
+    the KF's posterior [v̂, ω̂] at k-1), update them with the readings that arrive at k,
+    run the controller on the estimates, log, and advance the plant with the torque and
+    the step's process noise held.
 
     Parameters
     ----------
-    robot : Robot
-    gains : Gains
-    ref : Reference
-    dist : Disturbance
-    sim : Sim
+    robot, gains, ref, dist, sim, est
+        ``Robot``, ``Gains``, ``Reference``, ``Disturbance``, ``Sim``, ``Estimator``.
+    twist_sensor, pose_sensor : SensorParams
+    accel_std : ndarray, shape (2,)
+        Process-noise standard deviations [σ_a_v (m/s²), σ_a_ω (rad/s²)].
+    draws : NoiseDraws
+        The run's random numbers, one row per step.
     z0 : tuple of 6 float
         Initial (x, y, θ, v, ω, v_s).
     log : ndarray, shape (n_steps + 1, N_COLUMNS)
@@ -171,12 +227,81 @@ def run_loop(robot, gains, ref, dist, sim, z0, log):
     dt = sim.dt
     n = sim.n_steps
     bio = gains.kind == BIOINSPIRED
+    filtering = sim.mode == DYNAMIC and est.kind != ORACLE
+    use_kf = est.velocity_filter == VEL_KF
+    pose_hat = est.pose0.copy()
+    pose_cov = est.pose_cov0.copy()
+    twist_hat = est.twist0.copy()
+    twist_cov = est.twist_cov0.copy()
+    pose_new = np.empty(3)
+    pose_cov_new = np.empty((3, 3))
+    twist_new = np.empty(2)
+    twist_cov_new = np.empty((2, 2))
+    sig = np.empty((7, 3))
+    sig_f = np.empty((7, 3))
+    work3 = np.empty((5, 3, 3))
+    work2 = np.empty((5, 2, 2))
+    q_pose = est.pose_q.copy()
+    adaptive_q = est.pose_q_input[0] > 0.0 or est.pose_q_input[1] > 0.0
+    z_twist = np.empty(2)
+    z_pose = np.empty(3)
+    tau = np.zeros(2)
+    hist = np.empty((max(twist_sensor.latency, pose_sensor.latency) + 1, 5))
     for k in range(n + 1):
         t = k * dt
-        x_d, y_d, th_d, v_d, w_d, vd_dot, wd_dot = reference_state(ref, t)
+        row = log[k]
+        slot = k % hist.shape[0]
+        for i in range(5):
+            hist[slot, i] = z[i]
+        rejected = 0
+        repairs = 0
+        nis = math.nan
+        if filtering and k > 0:
+            v_in, w_in = twist_hat[0], twist_hat[1]
+            if adaptive_q:
+                input_noise_cov(pose_hat[2], est.pose_q_input, est.pose_q, q_pose)
+            if use_kf:
+                kf_predict(twist_hat, twist_cov, est.kf_b, tau, est.kf_q, twist_hat, twist_cov)
+            if est.kind == UKF:
+                repairs += ukf_predict(pose_hat, pose_cov, v_in, w_in, dt, q_pose, est.wm,
+                                       est.wc, est.n_plus_lambda, pose_new, pose_cov_new, sig,
+                                       sig_f, work3)
+            else:
+                ekf_predict(pose_hat, pose_cov, v_in, w_in, dt, q_pose, pose_new,
+                            pose_cov_new, work3)
+            pose_hat[:] = pose_new
+            pose_cov[:, :] = pose_cov_new
+        got_twist = _arrival(twist_sensor, k, hist, 3, draws.twist, draws.twist_faults, z_twist)
+        got_pose = _arrival(pose_sensor, k, hist, 0, draws.pose, draws.pose_faults, z_pose)
+        if filtering and got_twist:
+            if use_kf:
+                _, ok = identity_update(twist_hat, twist_cov, z_twist, est.kf_r, -1,
+                                        est.gate_twist, twist_new, twist_cov_new, work2)
+                rejected += 0 if ok else 1
+                twist_hat[:] = twist_new
+                twist_cov[:, :] = twist_cov_new
+            else:
+                twist_hat[:] = z_twist
+        if filtering and got_pose:
+            if est.kind == UKF:
+                nis, ok, rep = ukf_update(pose_hat, pose_cov, z_pose, est.pose_r, est.wm, est.wc,
+                                          est.n_plus_lambda, est.gate_pose, pose_new,
+                                          pose_cov_new, sig, work3)
+                repairs += rep
+            else:
+                nis, ok = identity_update(pose_hat, pose_cov, z_pose, est.pose_r, ANGLE,
+                                          est.gate_pose, pose_new, pose_cov_new, work3)
+            rejected += 0 if ok else 1
+            pose_hat[:] = pose_new
+            pose_cov[:, :] = pose_cov_new
         # Estimator seam: the controller reads only these five numbers.
-        x_h, y_h, th_h, v_h, w_h = z[0], z[1], z[2], z[3], z[4]
+        if filtering:
+            x_h, y_h, th_h = pose_hat[0], pose_hat[1], pose_hat[2]
+            v_h, w_h = twist_hat[0], twist_hat[1]
+        else:
+            x_h, y_h, th_h, v_h, w_h = z[0], z[1], z[2], z[3], z[4]
         v_s = z[5]
+        x_d, y_d, th_d, v_d, w_d, vd_dot, wd_dot = reference_state(ref, t)
         e_d, e_l, e_th = tracking_error(x_h, y_h, th_h, x_d, y_d, th_d)
         v_r, w_r = kinematic_command(gains, e_d, e_l, e_th, v_s, v_d, w_d)
         if sim.mode == KINEMATIC:
@@ -191,8 +316,16 @@ def run_loop(robot, gains, ref, dist, sim, z0, log):
             tau_r, tau_l = saturate_torques(tau_r, tau_l, robot.torque_limit)
         else:
             tau_r, tau_l = math.nan, math.nan
-        v1 = lyapunov_v1(gains, e_d, e_l, e_th, v_s)
-        row = log[k]
+        tau[0] = tau_r
+        tau[1] = tau_l
+        # The log and the metrics judge the true tracking error, not the controller's view.
+        if filtering:
+            te_d, te_l, te_th = tracking_error(z[0], z[1], z[2], x_d, y_d, th_d)
+            nees = _nees(hist[slot], pose_hat, pose_cov, work3[0], work3[1])
+        else:
+            te_d, te_l, te_th = e_d, e_l, e_th
+            nees = math.nan
+        v1 = lyapunov_v1(gains, te_d, te_l, te_th, v_s)
         row[C_T] = t
         row[C_X] = z[0]
         row[C_Y] = z[1]
@@ -204,9 +337,9 @@ def run_loop(robot, gains, ref, dist, sim, z0, log):
         row[C_THR] = th_d
         row[C_VR] = v_d
         row[C_WR] = w_d
-        row[C_ED] = e_d
-        row[C_EL] = e_l
-        row[C_ETH] = e_th
+        row[C_ED] = te_d
+        row[C_EL] = te_l
+        row[C_ETH] = te_th
         row[C_VC] = v_r
         row[C_WC] = w_r
         row[C_VCD] = vr_dot
@@ -216,10 +349,31 @@ def run_loop(robot, gains, ref, dist, sim, z0, log):
         row[C_VS] = v_s
         row[C_V1] = v1
         row[C_V2] = lyapunov_v2(v1, v_r, w_r, z[3], z[4])
+        row[C_XH] = x_h
+        row[C_YH] = y_h
+        row[C_THH] = th_h
+        row[C_VH] = v_h
+        row[C_WH] = w_h
+        row[C_ZX] = z_pose[0] if got_pose else math.nan
+        row[C_ZY] = z_pose[1] if got_pose else math.nan
+        row[C_ZTH] = z_pose[2] if got_pose else math.nan
+        row[C_ZV] = z_twist[0] if got_twist else math.nan
+        row[C_ZW] = z_twist[1] if got_twist else math.nan
+        row[C_PXX] = pose_cov[0, 0] if filtering else 0.0
+        row[C_PYY] = pose_cov[1, 1] if filtering else 0.0
+        row[C_PTT] = pose_cov[2, 2] if filtering else 0.0
+        row[C_PVV] = twist_cov[0, 0] if filtering and use_kf else 0.0
+        row[C_PWW] = twist_cov[1, 1] if filtering and use_kf else 0.0
+        row[C_NEES] = nees
+        row[C_NIS] = nis
+        row[C_REJ] = rejected
+        row[C_REP] = repairs
         if k == n:
             break
-        z = integrate_step(sim.integrator, t, z, dt, tau_r, tau_l, robot, gains, ref, dist,
-                           sim.mode)
+        a_v = accel_std[0] * draws.process[k, 0]
+        a_w = accel_std[1] * draws.process[k, 1]
+        z = integrate_step(sim.integrator, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains, ref,
+                           dist, sim.mode)
         if sim.mode == DYNAMIC:
             v_s = shunting_step(v_s, e_d, dt, gains.a1, gains.b1, gains.d1) if bio else 0.0
         else:
@@ -234,13 +388,136 @@ def run_loop(robot, gains, ref, dist, sim, z0, log):
 _CONTROLLER_CODES = {"conventional": CONVENTIONAL, "bioinspired": BIOINSPIRED}
 _MODE_CODES = {"dynamic": DYNAMIC, "kinematic": KINEMATIC}
 _INTEGRATOR_CODES = {"rk4": RK4, "euler": EULER}
-_ESTIMATOR_CODES = {"oracle": ORACLE}
+_ESTIMATOR_CODES = {"oracle": ORACLE, "ukf": UKF, "ekf": EKF}
+_VELOCITY_FILTER_CODES = {"kf": VEL_KF, "none": VEL_NONE}
 _DISTURBANCE_CODES = {"none": DIST_NONE, "constant": DIST_CONSTANT, "step": DIST_STEP,
                       "sinusoid": DIST_SINUSOID}
 
+VARIANCE_FLOOR = 1e-12
+"""Smallest variance put on a diagonal the user left at 0: filters need S = P + R > 0."""
+
+
+
+def input_error_rates(q: np.ndarray, r: np.ndarray, dt: float, filtered: bool) -> np.ndarray:
+    """Per-step variance [q_v, q_ω] that the velocity estimate's error adds to the pose.
+
+    The pose filter integrates v̂, ω̂; their error is not white but low-pass, so what
+    matters is its spectral density at zero frequency.  For a scalar steady-state KF
+    channel with gain K (from the Riccati equation with the KF's q, r) the error
+    e₊ = (1 - K)(e + w) - K n has S(0) = ((1 - K)² q + K² r)/K² = (2 - K) r, and the
+    integrated pose error grows by (2 - K)·r·dt² per step.  With no velocity filter
+    (raw readings, K = 1) that is r·dt².
+
+    Parameters
+    ----------
+    q, r : ndarray, shape (2, 2)
+        The KF's process and measurement covariances (their diagonals are used).
+    dt : float
+        Step, s.
+    filtered : bool
+        Whether the KF runs (else the raw readings are the input).
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        [q_v (m²), q_ω (rad²)] per step.
+    """
+    out = np.empty(2)
+    for i in range(2):
+        qi, ri = float(q[i, i]), float(r[i, i])
+        if filtered and qi > 0.0:
+            prior = 0.5 * (qi + math.sqrt(qi * qi + 4.0 * qi * ri))
+            gain = prior / (prior + ri)
+        elif filtered:
+            gain = 0.0
+        else:
+            gain = 1.0
+        out[i] = (2.0 - gain) * ri * dt * dt
+    return out
+
+
+def _diag(values) -> np.ndarray:
+    return np.diag(np.maximum(np.asarray(values, dtype=float) ** 2, VARIANCE_FLOOR))
+
+
+def _matrix(value, default) -> np.ndarray:
+    return np.array(value, dtype=float) if value is not None else default
+
+
+def _sensor(std, rate, dropout, out_p, out_size, latency, dt, angle, enabled) -> SensorParams:
+    period = 1 if rate is None else int(round(1.0 / (rate * dt)))
+    std = np.asarray(std, dtype=float) if enabled else np.zeros(len(std))
+    return SensorParams(std, period, float(dropout) if enabled else 0.0,
+                        float(out_p) if enabled else 0.0, float(out_size), int(latency), angle)
+
+
+def estimator_inputs(scenario, robot: Robot, draws: NoiseDraws):
+    """The filters' and sensors' records for a scenario.
+
+    An initial estimate left unset is the true initial state plus an error drawn from
+    the initial covariance (its own random stream; none when ``noise.enabled`` is false),
+    so that the filter's initial covariance tells the truth about its initial error.
+
+    Defaults: a matrix left unset is derived from the sensor and noise settings —
+    KF R = diag(v_std², ω_std²), Q = diag((accel_std·dt)², (angular_accel_std·dt)²);
+    pose R = diag(pose_std², pose_std², heading_std²); pose Q derived each step from the
+    velocity estimate's error (:func:`input_error_rates`, ``input_noise_cov``) plus a
+    floor of ``VARIANCE_FLOOR``.  They describe the nominal sensors even when
+    ``noise.enabled`` is false.
+
+    Returns
+    -------
+    tuple
+        (Estimator, twist SensorParams, pose SensorParams, accel_std array).
+    """
+    from scipy.stats import chi2
+
+    es, sn, nz = scenario.estimator, scenario.sensors, scenario.noise
+    dt = float(scenario.sim.dt)
+    wm, wc, npl = sigma_weights(3, es.alpha, es.beta, es.kappa)
+    kf_b = robot.input_matrix * dt
+    kf_q = _matrix(es.kf_q, np.diag([(nz.accel_std * dt) ** 2, (nz.angular_accel_std * dt) ** 2]))
+    kf_r = _matrix(es.kf_r, _diag([sn.v_std, sn.omega_std]))
+    if es.pose_q is None:
+        pose_q = np.eye(3) * VARIANCE_FLOOR
+        pose_q_input = input_error_rates(kf_q, kf_r, dt, es.velocity_filter == "kf")
+    else:
+        pose_q = np.array(es.pose_q, dtype=float)
+        pose_q_input = np.zeros(2)
+    pose_r = _matrix(es.pose_r, _diag([sn.pose_std, sn.pose_std, sn.heading_std]))
+    p = es.gate_probability
+    gate_twist = math.inf if p is None else float(chi2.ppf(p, 2))
+    gate_pose = math.inf if p is None else float(chi2.ppf(p, 3))
+    on = bool(nz.enabled)
+    if es.initial_pose is not None:
+        pose0 = np.array(es.initial_pose, dtype=float)
+    else:
+        pose0 = np.array(scenario.initial.pose, dtype=float)
+        if on:
+            pose0 += np.asarray(es.initial_pose_std, dtype=float) * draws.initial[:3]
+    pose0[2] = wrap_angle(float(pose0[2]))
+    if es.initial_twist is not None:
+        twist0 = np.array(es.initial_twist, dtype=float)
+    else:
+        twist0 = np.array(scenario.initial.twist, dtype=float)
+        if on:
+            twist0 += np.asarray(es.initial_twist_std, dtype=float) * draws.initial[3:]
+    est = Estimator(_ESTIMATOR_CODES[es.kind], _VELOCITY_FILTER_CODES[es.velocity_filter],
+                    wm, wc, float(npl), kf_b, kf_q, kf_r, pose_q, pose_r, pose_q_input, gate_twist,
+                    gate_pose, pose0, _diag(es.initial_pose_std), twist0,
+                    _diag(es.initial_twist_std))
+    twist = _sensor([sn.v_std, sn.omega_std], sn.twist_rate, sn.twist_dropout,
+                    sn.twist_outlier_probability, sn.twist_outlier_size, sn.twist_latency, dt,
+                    -1, on)
+    pose = _sensor([sn.pose_std, sn.pose_std, sn.heading_std], sn.pose_rate, sn.pose_dropout,
+                   sn.pose_outlier_probability, sn.pose_outlier_size, sn.pose_latency, dt,
+                   ANGLE, on)
+    accel = np.array([nz.accel_std, nz.angular_accel_std], dtype=float) if on else np.zeros(2)
+    return est, twist, pose, accel
+
 
 def kernel_inputs(scenario):
-    """Translate a validated scenario into the compiled loop's records.
+    """Translate a validated scenario into the compiled loop's arguments.
 
     Parameters
     ----------
@@ -249,7 +526,8 @@ def kernel_inputs(scenario):
     Returns
     -------
     tuple
-        (robot, gains, ref, dist, sim, z0) as taken by :func:`run_loop`.
+        The arguments of :func:`run_loop` but the log: (robot, gains, ref, dist, sim,
+        est, twist_sensor, pose_sensor, accel_std, draws, z0).
     """
     rb, ct, ds, sm = scenario.robot, scenario.controller, scenario.disturbance, scenario.sim
     limit = np.inf if rb.torque_limit is None else float(rb.torque_limit)
@@ -261,10 +539,13 @@ def kernel_inputs(scenario):
                        float(ds.start), float(ds.frequency))
     sim = Sim(float(sm.dt), int(scenario.n_steps), _MODE_CODES[sm.mode],
               _INTEGRATOR_CODES[sm.integrator], _ESTIMATOR_CODES[scenario.estimator.kind])
-    pose, twist = scenario.initial.pose, scenario.initial.twist
-    z0 = (float(pose[0]), float(pose[1]), float(wrap_angle(float(pose[2]))),
-          float(twist[0]), float(twist[1]), 0.0)
-    return robot, gains, reference_from_config(scenario.reference), dist, sim, z0
+    draws = draw_noise(int(sm.seed), sim.n_steps + 1)
+    est, twist, pose, accel = estimator_inputs(scenario, robot, draws)
+    pose0, twist0 = scenario.initial.pose, scenario.initial.twist
+    z0 = (float(pose0[0]), float(pose0[1]), float(wrap_angle(float(pose0[2]))),
+          float(twist0[0]), float(twist0[1]), 0.0)
+    return (robot, gains, reference_from_config(scenario.reference), dist, sim, est, twist,
+            pose, accel, draws, z0)
 
 
 def simulate(scenario) -> Result:
@@ -286,11 +567,12 @@ def simulate(scenario) -> Result:
         If the state becomes non-finite (the loop diverged: gains too high for
         ``sim.dt``, or a torque limit too low to hold the robot).
     """
-    robot, gains, ref, dist, sim, z0 = kernel_inputs(scenario)
-    log = np.full((sim.n_steps + 1, N_COLUMNS), np.nan)
-    rows = run_loop(robot, gains, ref, dist, sim, z0, log)
-    if rows < sim.n_steps + 1:
+    args = kernel_inputs(scenario)
+    n_rows = args[4].n_steps + 1
+    log = np.full((n_rows, N_COLUMNS), np.nan)
+    rows = run_loop(*args, log)
+    if rows < n_rows:
         raise SimulationError(
-            f"the simulation diverged (non-finite state) at t = {rows * sim.dt:.6g} s; "
+            f"the simulation diverged (non-finite state) at t = {rows * args[4].dt:.6g} s; "
             "try a smaller sim.dt or smaller controller gains")
     return Result(scenario=scenario, data=log)

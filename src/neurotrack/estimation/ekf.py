@@ -1,0 +1,48 @@
+"""Extended Kalman filter on the pose, the baseline the UKF is compared with.
+
+Same models as the UKF: the Euler unicycle (43) with the velocity filter's [v̂, ω̂] as
+input, and a direct pose measurement (44).  Predict: x⁻ = f(x, u), P⁻ = F P Fᵀ + Q with
+F = ∂f/∂p; update: :func:`neurotrack.estimation.kalman.identity_update` (H = I).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from neurotrack.estimation.pose_model import pose_motion, pose_motion_jacobian
+
+
+@njit(cache=True)
+def ekf_predict(x, p, v, omega, dt, q, x_out, p_out, work):
+    """EKF prediction through (43).
+
+    Parameters
+    ----------
+    x, p : ndarray, shapes (3,), (3, 3)
+        Posterior at step k.
+    v, omega : float
+        Velocity-filter estimate, m/s, rad/s.
+    dt : float
+        Step, s.
+    q : ndarray, shape (3, 3)
+        Process noise covariance per step.
+    x_out, p_out : ndarray
+        Receive the prior at k + 1 (must not alias ``x``, ``p``).
+    work : ndarray, shape (2, 3, 3)
+        Scratch space.
+    """
+    f, fp = work[0], work[1]
+    pose_motion_jacobian(x[2], v, dt, f)
+    x_out[0], x_out[1], x_out[2] = pose_motion(x[0], x[1], x[2], v, omega, dt)
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += f[i, m] * p[m, j]
+            fp[i, j] = acc
+    for i in range(3):
+        for j in range(3):
+            acc = q[i, j]
+            for m in range(3):
+                acc += fp[i, m] * f[j, m]
+            p_out[i, j] = acc

@@ -1,0 +1,272 @@
+"""Unscented Kalman filter on the pose p = [x, y, θ], report eqs. (10)-(24), (43), (44) corrected.
+
+Scaled sigma points (DESIGN §5 item 7; the report's (11)-(15) are the unscaled set):
+λ = α²(n + κ) - n, χ₀ = x̂, χ_i = x̂ + [√((n+λ)P)]_i, χ_{i+n} = x̂ - [√((n+λ)P)]_i with
+the lower Cholesky factor, weights W₀ᵐ = λ/(n+λ), W₀ᶜ = λ/(n+λ) + 1 - α² + β,
+Wᵢ = 1/(2(n+λ)); 2n + 1 = 7 points for n = 3.
+
+Angles enter through an ``angle`` index instead of FilterPy's ``mean_fn`` / ``residual_fn``
+/ ``state_add`` callables (a compiled function that takes functions cannot be cached): the
+component it names is averaged as a circular mean and differenced and added modulo 2π.
+
+Like FilterPy 2.0's ``UnscentedKalmanFilter``, the update draws fresh sigma points from
+the predicted (x̂⁻, P⁻) — P⁻ including Q — and maps those through h (eq. 19 corrected,
+DESIGN §5 item 8), rather than reusing the propagated points of the prediction.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from neurotrack.control.tracking_error import wrap_angle
+from neurotrack.estimation.linalg import cholesky_lower, repair_covariance, spd_inverse, symmetrize
+from neurotrack.estimation.pose_model import ANGLE, pose_motion
+
+
+def sigma_weights(n: int, alpha: float, beta: float, kappa: float):
+    """Scaled sigma-point weights (Merwe), DESIGN §5 item 7.
+
+    Returns
+    -------
+    tuple
+        (wm, wc, n_plus_lambda): mean and covariance weights, shape (2n+1,), and n + λ.
+    """
+    lam = alpha * alpha * (n + kappa) - n
+    c = 0.5 / (n + lam)
+    wm = np.full(2 * n + 1, c)
+    wc = np.full(2 * n + 1, c)
+    wm[0] = lam / (n + lam)
+    wc[0] = lam / (n + lam) + (1.0 - alpha * alpha + beta)
+    return wm, wc, n + lam
+
+
+@njit(cache=True)
+def sigma_points(x, p, n_plus_lambda, out, work):
+    """Scaled sigma points around (x, P), report eqs. (10), (12), (14) corrected.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+    p : ndarray, shape (n, n)
+        Covariance; if its Cholesky factorisation fails it is repaired in place
+        (symmetrised, then jittered; see ``repair_covariance``).
+    n_plus_lambda : float
+        n + λ.
+    out : ndarray, shape (2n+1, n)
+        Receives the points, one per row.
+    work : ndarray, shape (2, n, n)
+        Scratch space.
+
+    Returns
+    -------
+    int
+        Number of covariance repairs made (0 or 1).
+    """
+    n = x.shape[0]
+    scaled, chol = work[0], work[1]
+    for i in range(n):
+        for j in range(n):
+            scaled[i, j] = n_plus_lambda * p[i, j]
+    repairs = 0
+    if not cholesky_lower(scaled, chol):
+        repairs = repair_covariance(p, chol)
+        for i in range(n):
+            for j in range(n):
+                scaled[i, j] = n_plus_lambda * p[i, j]
+        cholesky_lower(scaled, chol)
+    for j in range(n):
+        out[0, j] = x[j]
+    for i in range(n):
+        for j in range(n):
+            out[1 + i, j] = x[j] + chol[j, i]
+            out[1 + n + i, j] = x[j] - chol[j, i]
+    return repairs
+
+
+@njit(cache=True)
+def unscented_transform(sigmas, wm, wc, noise, angle, mean, cov):
+    """Mean and covariance of weighted sigma points, report eqs. (17), (18), (20), (21).
+
+    mean = Σ Wᵢᵐ χᵢ (circular mean atan2(Σ Wᵢᵐ sin, Σ Wᵢᵐ cos) for component ``angle``),
+    cov = Σ Wᵢᶜ (χᵢ ⊖ mean)(χᵢ ⊖ mean)ᵀ + noise, ⊖ wrapping the angle component.
+    The pure function of FilterPy's ``unscented_transform(sigmas, Wm, Wc, noise_cov,
+    mean_fn, residual_fn)``, with the angle hook as an index.
+
+    Parameters
+    ----------
+    sigmas : ndarray, shape (N, n)
+        Transformed sigma points, one per row.
+    wm, wc : ndarray, shape (N,)
+        Mean and covariance weights.
+    noise : ndarray, shape (n, n)
+        Additive noise covariance (Q or R).
+    angle : int
+        Index of the angle component, or -1.
+    mean : ndarray, shape (n,)
+        Receives the mean.
+    cov : ndarray, shape (n, n)
+        Receives the covariance.
+    """
+    npts, n = sigmas.shape
+    for j in range(n):
+        if j == angle:
+            s = 0.0
+            c = 0.0
+            for i in range(npts):
+                s += wm[i] * math.sin(sigmas[i, j])
+                c += wm[i] * math.cos(sigmas[i, j])
+            mean[j] = math.atan2(s, c)
+        else:
+            acc = 0.0
+            for i in range(npts):
+                acc += wm[i] * sigmas[i, j]
+            mean[j] = acc
+    for a in range(n):
+        for b in range(n):
+            cov[a, b] = 0.0
+    for i in range(npts):
+        for a in range(n):
+            da = sigmas[i, a] - mean[a]
+            if a == angle:
+                da = wrap_angle(da)
+            for b in range(a + 1):
+                db = sigmas[i, b] - mean[b]
+                if b == angle:
+                    db = wrap_angle(db)
+                cov[a, b] += wc[i] * da * db
+    for a in range(n):
+        for b in range(a + 1):
+            cov[a, b] += noise[a, b]
+            cov[b, a] = cov[a, b]
+
+
+@njit(cache=True)
+def ukf_predict(x, p, v, omega, dt, q, wm, wc, n_plus_lambda, x_out, p_out, sig, sig_f, work):
+    """UKF prediction through the pose model (43), report eqs. (16)-(18).
+
+    Parameters
+    ----------
+    x, p : ndarray, shapes (3,), (3, 3)
+        Posterior pose and covariance at step k (``p`` may be repaired in place).
+    v, omega : float
+        Velocity-filter estimate [v̂, ω̂] at step k, the model's input.
+    dt : float
+        Step, s.
+    q : ndarray, shape (3, 3)
+        Process noise covariance per step.
+    wm, wc, n_plus_lambda
+        From :func:`sigma_weights`.
+    x_out, p_out : ndarray
+        Receive the prior at k + 1 (must not alias ``x``, ``p``).
+    sig, sig_f : ndarray, shape (7, 3)
+        Scratch space for the sigma points and their images.
+    work : ndarray, shape (2, 3, 3)
+        Scratch space.
+
+    Returns
+    -------
+    int
+        Covariance repairs made.
+    """
+    repairs = sigma_points(x, p, n_plus_lambda, sig, work)
+    for i in range(sig.shape[0]):
+        sig_f[i, 0], sig_f[i, 1], sig_f[i, 2] = pose_motion(sig[i, 0], sig[i, 1], sig[i, 2],
+                                                            v, omega, dt)
+    unscented_transform(sig_f, wm, wc, q, ANGLE, x_out, p_out)
+    return repairs
+
+
+@njit(cache=True)
+def ukf_update(x, p, z, r, wm, wc, n_plus_lambda, gate, x_out, p_out, sig, work):
+    """UKF update with the pose measurement (44), report eqs. (19)-(24) corrected.
+
+    Sigma points χᵢ are drawn from the prior (x⁻, P⁻); Zᵢ = h(χᵢ) = χᵢ; (ẑ, S) by the
+    unscented transform with R; P_xz = Σ Wᵢᶜ (χᵢ ⊖ x⁻)(Zᵢ ⊖ ẑ)ᵀ; K = P_xz S⁻¹;
+    x₊ = x⁻ ⊕ K (z ⊖ ẑ) (the line the report labels "(33)"); P₊ = P⁻ - K S Kᵀ (24).
+
+    Parameters
+    ----------
+    x, p : ndarray, shapes (3,), (3, 3)
+        Prior (``p`` may be repaired in place).
+    z : ndarray, shape (3,)
+        Pose reading [x, y, θ].
+    r : ndarray, shape (3, 3)
+        Measurement noise covariance.
+    wm, wc, n_plus_lambda
+        From :func:`sigma_weights`.
+    gate : float
+        χ² gate on the NIS (``inf``: none).
+    x_out, p_out : ndarray
+        Receive the posterior (the prior when rejected); must not alias the inputs.
+    sig : ndarray, shape (7, 3)
+        Scratch space.
+    work : ndarray, shape (5, 3, 3)
+        Scratch space.
+
+    Returns
+    -------
+    tuple
+        (nis, accepted, repairs).
+    """
+    n = x.shape[0]
+    repairs = sigma_points(x, p, n_plus_lambda, sig, work)
+    s, s_inv, chol, pxz, ks = work[0], work[1], work[2], work[3], work[4]
+    zhat = x_out  # holds ẑ until the state update
+    unscented_transform(sig, wm, wc, r, ANGLE, zhat, s)
+    for a in range(n):
+        for b in range(n):
+            pxz[a, b] = 0.0
+    for i in range(sig.shape[0]):
+        for a in range(n):
+            dx = sig[i, a] - x[a]
+            if a == ANGLE:
+                dx = wrap_angle(dx)
+            for b in range(n):
+                dz = sig[i, b] - zhat[b]
+                if b == ANGLE:
+                    dz = wrap_angle(dz)
+                pxz[a, b] += wc[i] * dx * dz
+    if not spd_inverse(s, s_inv, chol):
+        x_out[:] = x
+        p_out[:, :] = p
+        return float("nan"), False, repairs
+    y0 = z[0] - zhat[0]
+    y1 = z[1] - zhat[1]
+    y2 = wrap_angle(z[2] - zhat[2])
+    nis = 0.0
+    for a in range(n):
+        ya = y0 if a == 0 else (y1 if a == 1 else y2)
+        for b in range(n):
+            yb = y0 if b == 0 else (y1 if b == 1 else y2)
+            nis += ya * s_inv[a, b] * yb
+    if nis > gate:
+        x_out[:] = x
+        p_out[:, :] = p
+        return nis, False, repairs
+    # K = P_xz S⁻¹ (into chol), then K S (into ks).
+    for a in range(n):
+        for b in range(n):
+            acc = 0.0
+            for m in range(n):
+                acc += pxz[a, m] * s_inv[m, b]
+            chol[a, b] = acc
+    for a in range(n):
+        for b in range(n):
+            acc = 0.0
+            for m in range(n):
+                acc += chol[a, m] * s[m, b]
+            ks[a, b] = acc
+    for a in range(n):
+        x_out[a] = x[a] + chol[a, 0] * y0 + chol[a, 1] * y1 + chol[a, 2] * y2
+    x_out[ANGLE] = wrap_angle(x_out[ANGLE])
+    for a in range(n):
+        for b in range(n):
+            acc = p[a, b]
+            for m in range(n):
+                acc -= ks[a, m] * chol[b, m]
+            p_out[a, b] = acc
+    symmetrize(p_out)
+    return nis, True, repairs

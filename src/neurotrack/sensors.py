@@ -1,0 +1,147 @@
+"""Measurement models, their noise and faults, and the random streams behind them.
+
+Two sensors: a velocity sensor (encoders / IMU) reading z = [v, ω] and a pose sensor
+(GPS / motion capture) reading z = [x, y, θ]; each has its own noise, rate, dropouts,
+outliers and latency.  Plant process noise is a random acceleration [a_v, a_ω] drawn
+each step and held over it.
+
+Randomness: every noise source draws from its own ``numpy.random.Generator``, seeded by
+``SeedSequence(seed, spawn_key=(source, part))`` with a fixed key per source, so adding,
+removing or re-tuning one sensor never changes another's draws, and the draws do not
+depend on how many robots or threads run.  All draws are made before the compiled loop
+runs and handed to it as arrays, one row per step.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from neurotrack.control.tracking_error import wrap_angle
+
+PROCESS, TWIST, POSE, INITIAL = 0, 1, 2, 3
+"""Fixed stream keys of the noise sources."""
+
+
+class SensorParams(NamedTuple):
+    """One sensor's settings, as read by :func:`sensor_reading`.
+
+    Attributes
+    ----------
+    std : ndarray, shape (d,)
+        Noise standard deviation per component (0 when noise is off).
+    period : int
+        Steps between readings (a reading is taken at steps k with k % period == 0).
+    dropout : float
+        Probability that a reading is lost.
+    outlier_probability : float
+        Probability that a reading is an outlier.
+    outlier_size : float
+        Outlier offset per component, in units of that component's σ (random sign).
+    latency : int
+        Steps between taking a reading and its arrival at the filter.
+    angle : int
+        Index of an angle component (wrapped to [-π, π)), or -1.
+    """
+
+    std: np.ndarray
+    period: int
+    dropout: float
+    outlier_probability: float
+    outlier_size: float
+    latency: int
+    angle: int
+
+
+class NoiseDraws(NamedTuple):
+    """Pre-drawn randomness of one run, one row per step k = 0 … n_steps.
+
+    Attributes
+    ----------
+    process : ndarray, shape (T, 2)
+        Standard normal draws for the process accelerations [a_v, a_ω].
+    twist, pose : ndarray, shapes (T, 2), (T, 3)
+        Standard normal draws for the sensor noise.
+    twist_faults, pose_faults : ndarray, shapes (T, 4), (T, 5)
+        Uniform [0, 1) draws: column 0 decides a dropout, column 1 an outlier, the rest
+        the outlier's sign per component.
+    initial : ndarray, shape (5,)
+        Standard normal draws for the initial estimate's error [x, y, θ, v, ω].
+    """
+
+    process: np.ndarray
+    twist: np.ndarray
+    pose: np.ndarray
+    twist_faults: np.ndarray
+    pose_faults: np.ndarray
+    initial: np.ndarray
+
+
+def _generator(seed: int, source: int, part: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(source, part)))
+
+
+def draw_noise(seed: int, n_rows: int) -> NoiseDraws:
+    """Draw every random number of a run from the scenario's one seed.
+
+    Parameters
+    ----------
+    seed : int
+        ``sim.seed``.
+    n_rows : int
+        Number of steps + 1.
+
+    Returns
+    -------
+    NoiseDraws
+        Each block is a prefix-stable stream: a longer run starts with the same draws.
+    """
+    return NoiseDraws(
+        process=_generator(seed, PROCESS, 0).standard_normal((n_rows, 2)),
+        twist=_generator(seed, TWIST, 0).standard_normal((n_rows, 2)),
+        pose=_generator(seed, POSE, 0).standard_normal((n_rows, 3)),
+        twist_faults=_generator(seed, TWIST, 1).random((n_rows, 4)),
+        pose_faults=_generator(seed, POSE, 1).random((n_rows, 5)),
+        initial=_generator(seed, INITIAL, 0).standard_normal(5),
+    )
+
+
+@njit(cache=True)
+def sensor_reading(truth, params, normal, faults, out):
+    """One sensor reading of a true value: noise, dropout and outlier.
+
+    z = truth + σ ⊙ n, with n the step's standard normal draws; lost with probability
+    ``dropout``; with probability ``outlier_probability`` each component is moved by
+    ±``outlier_size``·σ (sign from the fault draws).  The angle component is wrapped.
+
+    Parameters
+    ----------
+    truth : ndarray, shape (d,)
+        The true value at the time the reading is taken.
+    params : SensorParams
+    normal : ndarray, shape (d,)
+        The reading's standard normal draws.
+    faults : ndarray, shape (2 + d,)
+        The reading's uniform draws.
+    out : ndarray, shape (d,)
+        Receives the reading.
+
+    Returns
+    -------
+    bool
+        False if the reading was lost (``out`` is then undefined).
+    """
+    if faults[0] < params.dropout:
+        return False
+    outlier = faults[1] < params.outlier_probability
+    for i in range(truth.shape[0]):
+        z = truth[i] + params.std[i] * normal[i]
+        if outlier:
+            sign = 1.0 if faults[2 + i] < 0.5 else -1.0
+            z += sign * params.outlier_size * params.std[i]
+        out[i] = z
+    if params.angle >= 0:
+        out[params.angle] = wrap_angle(out[params.angle])
+    return True
