@@ -139,7 +139,7 @@ class Reference(NamedTuple):
     ----------
     kind : int
         One of the ``neurotrack.reference`` curve codes.
-    p : ndarray, shape (8,)
+    p : tuple of 8 float
         Shape parameters; their meaning per kind is documented in ``neurotrack.reference``.
     knots : ndarray, shape (K,)
         Knot times of a waypoint spline, s (empty for the analytic curves).
@@ -149,7 +149,7 @@ class Reference(NamedTuple):
     """
 
     kind: int
-    p: np.ndarray
+    p: tuple
     knots: np.ndarray
     coef: np.ndarray
 

@@ -233,10 +233,10 @@ def sample_reference(ref: Reference, times: np.ndarray) -> np.ndarray:
     return np.array([reference_state(ref, float(t)) for t in np.asarray(times, dtype=float)])
 
 
-def _pad(values) -> np.ndarray:
-    p = np.zeros(8)
-    p[: len(values)] = values
-    return p
+def _pad(values) -> tuple:
+    # A tuple, not an array: reading an array field of the record inside the compiled
+    # loop would cost a reference-count round trip at every evaluation.
+    return tuple(float(v) for v in values) + (0.0,) * (8 - len(values))
 
 
 def _waypoint_spline(points, speed: float) -> Reference:

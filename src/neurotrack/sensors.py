@@ -28,10 +28,14 @@ PROCESS, TWIST, POSE, INITIAL = 0, 1, 2, 3
 class SensorParams(NamedTuple):
     """One sensor's settings, as read by :func:`sensor_reading`.
 
+    Scalars only: a NamedTuple holding an array costs a reference-count round trip on
+    every access inside the compiled loop.
+
     Attributes
     ----------
-    std : ndarray, shape (d,)
-        Noise standard deviation per component (0 when noise is off).
+    std0, std1, std2 : float
+        Noise standard deviation per component (0 when noise is off; std2 unused by the
+        2-component twist sensor).
     period : int
         Steps between readings (a reading is taken at steps k with k % period == 0).
     dropout : float
@@ -46,7 +50,9 @@ class SensorParams(NamedTuple):
         Index of an angle component (wrapped to [-π, π)), or -1.
     """
 
-    std: np.ndarray
+    std0: float
+    std1: float
+    std2: float
     period: int
     dropout: float
     outlier_probability: float
@@ -109,22 +115,27 @@ def draw_noise(seed: int, n_rows: int) -> NoiseDraws:
 
 
 @njit(cache=True)
-def sensor_reading(truth, params, normal, faults, out):
+def sensor_reading(states, row, col, params, normal, faults, j, out):
     """One sensor reading of a true value: noise, dropout and outlier.
 
-    z = truth + σ ⊙ n, with n the step's standard normal draws; lost with probability
+    z = truth + σ ⊙ n, with n the reading's standard normal draws; lost with probability
     ``dropout``; with probability ``outlier_probability`` each component is moved by
     ±``outlier_size``·σ (sign from the fault draws).  The angle component is wrapped.
+    The arrays are indexed in place rather than sliced: this runs at every step.
 
     Parameters
     ----------
-    truth : ndarray, shape (d,)
-        The true value at the time the reading is taken.
+    states : ndarray, shape (R, 5)
+        True states [x, y, θ, v, ω] by row.
+    row, col : int
+        The true value is ``states[row, col:col + d]``.
     params : SensorParams
-    normal : ndarray, shape (d,)
-        The reading's standard normal draws.
-    faults : ndarray, shape (2 + d,)
-        The reading's uniform draws.
+    normal : ndarray, shape (T, d)
+        Standard normal draws by reading index.
+    faults : ndarray, shape (T, 2 + d)
+        Uniform draws by reading index.
+    j : int
+        Index of the reading (the step at which it was taken).
     out : ndarray, shape (d,)
         Receives the reading.
 
@@ -133,14 +144,15 @@ def sensor_reading(truth, params, normal, faults, out):
     bool
         False if the reading was lost (``out`` is then undefined).
     """
-    if faults[0] < params.dropout:
+    if faults[j, 0] < params.dropout:
         return False
-    outlier = faults[1] < params.outlier_probability
-    for i in range(truth.shape[0]):
-        z = truth[i] + params.std[i] * normal[i]
+    outlier = faults[j, 1] < params.outlier_probability
+    for i in range(out.shape[0]):
+        sd = params.std0 if i == 0 else (params.std1 if i == 1 else params.std2)
+        z = states[row, col + i] + sd * normal[j, i]
         if outlier:
-            sign = 1.0 if faults[2 + i] < 0.5 else -1.0
-            z += sign * params.outlier_size * params.std[i]
+            sign = 1.0 if faults[j, 2 + i] < 0.5 else -1.0
+            z += sign * params.outlier_size * sd
         out[i] = z
     if params.angle >= 0:
         out[params.angle] = wrap_angle(out[params.angle])

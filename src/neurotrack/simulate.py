@@ -29,8 +29,7 @@ from neurotrack.control.backstepping import (
 from neurotrack.control.torque import lyapunov_v2, torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
 from neurotrack.estimation.ekf import ekf_predict
-from neurotrack.estimation.kalman import identity_update, kf_predict
-from neurotrack.estimation.linalg import spd_inverse
+from neurotrack.estimation.kalman import identity_update, kf_predict, kf_update
 from neurotrack.estimation.pose_model import ANGLE, input_noise_cov
 from neurotrack.estimation.unscented import sigma_weights, ukf_predict, ukf_update
 from neurotrack.model import dynamics_rhs, saturate_torques, unicycle_rates
@@ -177,21 +176,38 @@ def _arrival(params, k, hist, col, normal, faults, out):
     j = k - params.latency
     if j < 0 or j % params.period != 0:
         return False
-    d = out.shape[0]
-    return sensor_reading(hist[j % hist.shape[0], col:col + d], params, normal[j], faults[j],
-                          out)
+    return sensor_reading(hist, j % hist.shape[0], col, params, normal, faults, j, out)
 
 
 @njit(cache=True)
-def _nees(truth, mean, cov, inv, work):
-    e0 = truth[0] - mean[0]
-    e1 = truth[1] - mean[1]
-    e2 = wrap_angle(truth[2] - mean[2])
-    if not spd_inverse(cov, inv, work):
+def pose_nees(x, y, theta, mean, cov):
+    """Normalised estimation error squared eᵀ P⁻¹ e of a pose estimate (θ error wrapped).
+
+    Solved through the 3×3 Cholesky factor on scalars (L y = e, NEES = |y|²): this runs
+    at every step.  NaN if P is not positive definite.
+    """
+    e0 = x - mean[0]
+    e1 = y - mean[1]
+    e2 = wrap_angle(theta - mean[2])
+    a00 = cov[0, 0]
+    if not a00 > 0.0:
         return math.nan
-    return (e0 * (inv[0, 0] * e0 + inv[0, 1] * e1 + inv[0, 2] * e2)
-            + e1 * (inv[1, 0] * e0 + inv[1, 1] * e1 + inv[1, 2] * e2)
-            + e2 * (inv[2, 0] * e0 + inv[2, 1] * e1 + inv[2, 2] * e2))
+    l00 = math.sqrt(a00)
+    l10 = cov[1, 0] / l00
+    l20 = cov[2, 0] / l00
+    d1 = cov[1, 1] - l10 * l10
+    if not d1 > 0.0:
+        return math.nan
+    l11 = math.sqrt(d1)
+    l21 = (cov[2, 1] - l20 * l10) / l11
+    d2 = cov[2, 2] - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return math.nan
+    l22 = math.sqrt(d2)
+    y0 = e0 / l00
+    y1 = (e1 - l10 * y0) / l11
+    y2 = (e2 - l20 * y0 - l21 * y1) / l22
+    return y0 * y0 + y1 * y1 + y2 * y2
 
 
 @njit(cache=True)
@@ -229,20 +245,23 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
     bio = gains.kind == BIOINSPIRED
     filtering = sim.mode == DYNAMIC and est.kind != ORACLE
     use_kf = est.velocity_filter == VEL_KF
+    # Arrays are taken out of the records once: reading an array field of a tuple inside
+    # the loop costs a reference-count round trip per access.
+    wm, wc, kf_b, kf_q, kf_r = est.wm, est.wc, est.kf_b, est.kf_q, est.kf_r
+    pose_q_floor, pose_r, pose_q_input = est.pose_q, est.pose_r, est.pose_q_input
+    draw_twist, draw_twist_f = draws.twist, draws.twist_faults
+    draw_pose, draw_pose_f, draw_process = draws.pose, draws.pose_faults, draws.process
     pose_hat = est.pose0.copy()
     pose_cov = est.pose_cov0.copy()
     twist_hat = est.twist0.copy()
     twist_cov = est.twist_cov0.copy()
     pose_new = np.empty(3)
     pose_cov_new = np.empty((3, 3))
-    twist_new = np.empty(2)
-    twist_cov_new = np.empty((2, 2))
     sig = np.empty((7, 3))
     sig_f = np.empty((7, 3))
     work3 = np.empty((5, 3, 3))
-    work2 = np.empty((5, 2, 2))
-    q_pose = est.pose_q.copy()
-    adaptive_q = est.pose_q_input[0] > 0.0 or est.pose_q_input[1] > 0.0
+    q_pose = pose_q_floor.copy()
+    adaptive_q = pose_q_input[0] > 0.0 or pose_q_input[1] > 0.0
     z_twist = np.empty(2)
     z_pose = np.empty(3)
     tau = np.zeros(2)
@@ -259,37 +278,35 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
         if filtering and k > 0:
             v_in, w_in = twist_hat[0], twist_hat[1]
             if adaptive_q:
-                input_noise_cov(pose_hat[2], est.pose_q_input, est.pose_q, q_pose)
+                input_noise_cov(pose_hat[2], pose_q_input, pose_q_floor, q_pose)
             if use_kf:
-                kf_predict(twist_hat, twist_cov, est.kf_b, tau, est.kf_q, twist_hat, twist_cov)
+                kf_predict(twist_hat, twist_cov, kf_b, tau, kf_q, twist_hat, twist_cov)
             if est.kind == UKF:
-                repairs += ukf_predict(pose_hat, pose_cov, v_in, w_in, dt, q_pose, est.wm,
-                                       est.wc, est.n_plus_lambda, pose_new, pose_cov_new, sig,
-                                       sig_f, work3)
+                repairs += ukf_predict(pose_hat, pose_cov, v_in, w_in, dt, q_pose, wm, wc,
+                                       est.n_plus_lambda, pose_new, pose_cov_new, sig, sig_f,
+                                       work3)
             else:
                 ekf_predict(pose_hat, pose_cov, v_in, w_in, dt, q_pose, pose_new,
                             pose_cov_new, work3)
             pose_hat[:] = pose_new
             pose_cov[:, :] = pose_cov_new
-        got_twist = _arrival(twist_sensor, k, hist, 3, draws.twist, draws.twist_faults, z_twist)
-        got_pose = _arrival(pose_sensor, k, hist, 0, draws.pose, draws.pose_faults, z_pose)
+        got_twist = _arrival(twist_sensor, k, hist, 3, draw_twist, draw_twist_f, z_twist)
+        got_pose = _arrival(pose_sensor, k, hist, 0, draw_pose, draw_pose_f, z_pose)
         if filtering and got_twist:
             if use_kf:
-                _, ok = identity_update(twist_hat, twist_cov, z_twist, est.kf_r, -1,
-                                        est.gate_twist, twist_new, twist_cov_new, work2)
+                _, ok = kf_update(twist_hat, twist_cov, z_twist, kf_r, est.gate_twist,
+                                  twist_hat, twist_cov)
                 rejected += 0 if ok else 1
-                twist_hat[:] = twist_new
-                twist_cov[:, :] = twist_cov_new
             else:
                 twist_hat[:] = z_twist
         if filtering and got_pose:
             if est.kind == UKF:
-                nis, ok, rep = ukf_update(pose_hat, pose_cov, z_pose, est.pose_r, est.wm, est.wc,
+                nis, ok, rep = ukf_update(pose_hat, pose_cov, z_pose, pose_r, wm, wc,
                                           est.n_plus_lambda, est.gate_pose, pose_new,
                                           pose_cov_new, sig, work3)
                 repairs += rep
             else:
-                nis, ok = identity_update(pose_hat, pose_cov, z_pose, est.pose_r, ANGLE,
+                nis, ok = identity_update(pose_hat, pose_cov, z_pose, pose_r, ANGLE,
                                           est.gate_pose, pose_new, pose_cov_new, work3)
             rejected += 0 if ok else 1
             pose_hat[:] = pose_new
@@ -321,7 +338,7 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
         # The log and the metrics judge the true tracking error, not the controller's view.
         if filtering:
             te_d, te_l, te_th = tracking_error(z[0], z[1], z[2], x_d, y_d, th_d)
-            nees = _nees(hist[slot], pose_hat, pose_cov, work3[0], work3[1])
+            nees = pose_nees(z[0], z[1], z[2], pose_hat, pose_cov)
         else:
             te_d, te_l, te_th = e_d, e_l, e_th
             nees = math.nan
@@ -370,8 +387,8 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
         row[C_REP] = repairs
         if k == n:
             break
-        a_v = accel_std[0] * draws.process[k, 0]
-        a_w = accel_std[1] * draws.process[k, 1]
+        a_v = accel_std[0] * draw_process[k, 0]
+        a_w = accel_std[1] * draw_process[k, 1]
         z = integrate_step(sim.integrator, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains, ref,
                            dist, sim.mode)
         if sim.mode == DYNAMIC:
@@ -446,8 +463,8 @@ def _matrix(value, default) -> np.ndarray:
 
 def _sensor(std, rate, dropout, out_p, out_size, latency, dt, angle, enabled) -> SensorParams:
     period = 1 if rate is None else int(round(1.0 / (rate * dt)))
-    std = np.asarray(std, dtype=float) if enabled else np.zeros(len(std))
-    return SensorParams(std, period, float(dropout) if enabled else 0.0,
+    std = [float(v) if enabled else 0.0 for v in std] + [0.0] * (3 - len(std))
+    return SensorParams(std[0], std[1], std[2], period, float(dropout) if enabled else 0.0,
                         float(out_p) if enabled else 0.0, float(out_size), int(latency), angle)
 
 

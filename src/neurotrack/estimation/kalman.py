@@ -5,11 +5,14 @@ Process model (38), (39) with the corrected input matrix (DESIGN §5 items 1-2):
     V_{k+1} = V_k + M̄⁻¹B̄ τ_k Δt + α_k,   M̄⁻¹B̄ = [[1/(m r), 1/(m r)], [l/(I r), -l/(I r)]]
 
 Measurement (40)-(42): z = V + β (H = I), a noisy encoder/IMU reading of the true twist.
-The update keeps the covariance in Joseph form.  :func:`identity_update` serves the EKF too
-(its measurement is also the identity).
+The update keeps the covariance in Joseph form.  :func:`kf_update` is that update written
+out for the 2×2 case (it runs at every step); :func:`identity_update` is the same update for
+any small n, used by the EKF on the pose (which also measures its state directly).
 """
 
 from __future__ import annotations
+
+import math
 
 from numba import njit
 
@@ -45,6 +48,63 @@ def kf_predict(x, p, b, u, q, x_out, p_out):
     for i in range(2):
         for j in range(2):
             p_out[i, j] = p[i, j] + q[i, j]
+
+
+@njit(cache=True)
+def kf_update(x, p, z, r, gate, x_out, p_out):
+    """KF update with a direct reading of [v, ω], report eqs. (5), (6), (40)-(42).
+
+    The n = 2 case of :func:`identity_update`, written out on scalars: S = P + R,
+    K = P S⁻¹, x₊ = x + K (z - x), P₊ = (I - K) P (I - K)ᵀ + K R Kᵀ.
+
+    Parameters
+    ----------
+    x, p : ndarray, shapes (2,), (2, 2)
+        Prior [v̂, ω̂] and covariance.
+    z : ndarray, shape (2,)
+        Reading [v, ω].
+    r : ndarray, shape (2, 2)
+        Measurement noise covariance.
+    gate : float
+        χ² gate on the NIS (``inf``: none).
+    x_out, p_out : ndarray
+        Receive the posterior (the prior when rejected); may alias ``x``, ``p``.
+
+    Returns
+    -------
+    tuple
+        (nis, accepted).
+    """
+    p00, p01, p11 = p[0, 0], 0.5 * (p[0, 1] + p[1, 0]), p[1, 1]
+    r00, r01, r11 = r[0, 0], 0.5 * (r[0, 1] + r[1, 0]), r[1, 1]
+    s00, s01, s11 = p00 + r00, p01 + r01, p11 + r11
+    det = s00 * s11 - s01 * s01
+    if not det > 0.0:
+        return math.nan, False
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    y0, y1 = z[0] - x[0], z[1] - x[1]
+    nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
+    if nis > gate:
+        x_out[0], x_out[1] = x[0], x[1]
+        p_out[0, 0], p_out[0, 1], p_out[1, 0], p_out[1, 1] = p[0, 0], p[0, 1], p[1, 0], p[1, 1]
+        return nis, False
+    k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
+    k10, k11 = p01 * i00 + p11 * i01, p01 * i01 + p11 * i11
+    x_out[0] = x[0] + k00 * y0 + k01 * y1
+    x_out[1] = x[1] + k10 * y0 + k11 * y1
+    # Joseph form: A = I - K, P₊ = A P Aᵀ + K R Kᵀ.
+    a00, a01, a10, a11 = 1.0 - k00, -k01, -k10, 1.0 - k11
+    ap00, ap01 = a00 * p00 + a01 * p01, a00 * p01 + a01 * p11
+    ap10, ap11 = a10 * p00 + a11 * p01, a10 * p01 + a11 * p11
+    kr00, kr01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11
+    kr10, kr11 = k10 * r00 + k11 * r01, k10 * r01 + k11 * r11
+    q00 = ap00 * a00 + ap01 * a01 + kr00 * k00 + kr01 * k01
+    q01 = ap00 * a10 + ap01 * a11 + kr00 * k10 + kr01 * k11
+    q10 = ap10 * a00 + ap11 * a01 + kr10 * k00 + kr11 * k01
+    q11 = ap10 * a10 + ap11 * a11 + kr10 * k10 + kr11 * k11
+    p_out[0, 0], p_out[1, 1] = q00, q11
+    p_out[0, 1] = p_out[1, 0] = 0.5 * (q01 + q10)
+    return nis, True
 
 
 @njit(cache=True)

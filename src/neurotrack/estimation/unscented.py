@@ -87,6 +87,43 @@ def sigma_points(x, p, n_plus_lambda, out, work):
 
 
 @njit(cache=True)
+def weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov):
+    """Weighted mean and covariance of sigma points, given the angle's mean.
+
+    mean = Σ Wᵢᵐ χᵢ for every component but ``angle``, which takes ``angle_mean``;
+    cov = Σ Wᵢᶜ (χᵢ ⊖ mean)(χᵢ ⊖ mean)ᵀ + noise, ⊖ wrapping the angle component.
+    The part of :func:`unscented_transform` after the circular mean.
+    """
+    npts, n = sigmas.shape
+    for j in range(n):
+        if j == angle:
+            mean[j] = angle_mean
+        else:
+            acc = 0.0
+            for i in range(npts):
+                acc += wm[i] * sigmas[i, j]
+            mean[j] = acc
+    for a in range(n):
+        for b in range(a + 1):
+            cov[a, b] = noise[a, b]
+    for i in range(npts):
+        w = wc[i]
+        for a in range(n):
+            da = sigmas[i, a] - mean[a]
+            if a == angle:
+                da = wrap_angle(da)
+            for b in range(a):
+                db = sigmas[i, b] - mean[b]
+                if b == angle:
+                    db = wrap_angle(db)
+                cov[a, b] += w * da * db
+            cov[a, a] += w * da * da
+    for a in range(n):
+        for b in range(a):
+            cov[b, a] = cov[a, b]
+
+
+@njit(cache=True)
 def unscented_transform(sigmas, wm, wc, noise, angle, mean, cov):
     """Mean and covariance of weighted sigma points, report eqs. (17), (18), (20), (21).
 
@@ -110,42 +147,22 @@ def unscented_transform(sigmas, wm, wc, noise, angle, mean, cov):
     cov : ndarray, shape (n, n)
         Receives the covariance.
     """
-    npts, n = sigmas.shape
-    for j in range(n):
-        if j == angle:
-            s = 0.0
-            c = 0.0
-            for i in range(npts):
-                s += wm[i] * math.sin(sigmas[i, j])
-                c += wm[i] * math.cos(sigmas[i, j])
-            mean[j] = math.atan2(s, c)
-        else:
-            acc = 0.0
-            for i in range(npts):
-                acc += wm[i] * sigmas[i, j]
-            mean[j] = acc
-    for a in range(n):
-        for b in range(n):
-            cov[a, b] = 0.0
-    for i in range(npts):
-        for a in range(n):
-            da = sigmas[i, a] - mean[a]
-            if a == angle:
-                da = wrap_angle(da)
-            for b in range(a + 1):
-                db = sigmas[i, b] - mean[b]
-                if b == angle:
-                    db = wrap_angle(db)
-                cov[a, b] += wc[i] * da * db
-    for a in range(n):
-        for b in range(a + 1):
-            cov[a, b] += noise[a, b]
-            cov[b, a] = cov[a, b]
+    angle_mean = 0.0
+    if angle >= 0:
+        s = 0.0
+        c = 0.0
+        for i in range(sigmas.shape[0]):
+            s += wm[i] * math.sin(sigmas[i, angle])
+            c += wm[i] * math.cos(sigmas[i, angle])
+        angle_mean = math.atan2(s, c)
+    weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov)
 
 
 @njit(cache=True)
 def ukf_predict(x, p, v, omega, dt, q, wm, wc, n_plus_lambda, x_out, p_out, sig, sig_f, work):
     """UKF prediction through the pose model (43), report eqs. (16)-(18).
+
+    χᵢ⁻ = f(χᵢ, u) with f the Euler unicycle (43), then the unscented transform with Q.
 
     Parameters
     ----------
@@ -172,10 +189,18 @@ def ukf_predict(x, p, v, omega, dt, q, wm, wc, n_plus_lambda, x_out, p_out, sig,
         Covariance repairs made.
     """
     repairs = sigma_points(x, p, n_plus_lambda, sig, work)
+    # The circular mean of the propagated headings θᵢ + ω dt from the sines and cosines
+    # the motion model needs anyway (angle addition): 2 instead of 14 trig calls.
+    cw, sw = math.cos(omega * dt), math.sin(omega * dt)
+    s_sum = 0.0
+    c_sum = 0.0
     for i in range(sig.shape[0]):
         sig_f[i, 0], sig_f[i, 1], sig_f[i, 2] = pose_motion(sig[i, 0], sig[i, 1], sig[i, 2],
                                                             v, omega, dt)
-    unscented_transform(sig_f, wm, wc, q, ANGLE, x_out, p_out)
+        c, s = math.cos(sig[i, 2]), math.sin(sig[i, 2])
+        s_sum += wm[i] * (s * cw + c * sw)
+        c_sum += wm[i] * (c * cw - s * sw)
+    weighted_moments(sig_f, wm, wc, q, ANGLE, math.atan2(s_sum, c_sum), x_out, p_out)
     return repairs
 
 
