@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
-from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import KalmanFilter
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -28,6 +30,9 @@ from neurotrack.estimation.unscented import (
     unscented_transform,
 )
 from neurotrack.params import Robot
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from filterpy_loop import pose_ukf  # noqa: E402
 
 INF = math.inf
 
@@ -63,37 +68,16 @@ def our_ekf_predict(x, p, u, dt, q):
     return x_out, p_out
 
 
-# --- FilterPy with the same angle hooks. ------------------------------------------------
+# --- FilterPy with the same angle hooks (shared with the benchmark's FilterPy loop). -----
 
-def _circular_mean(sigmas, wm):
-    return np.array([wm @ sigmas[:, 0], wm @ sigmas[:, 1],
-                     math.atan2(wm @ np.sin(sigmas[:, 2]), wm @ np.cos(sigmas[:, 2]))])
-
-
-def _residual(a, b):
-    d = np.asarray(a, dtype=float) - b
-    d[2] = wrap_angle(d[2])
-    return d
-
-
-def _state_add(x, dx):
-    s = x + dx
-    s[2] = wrap_angle(s[2])
-    return s
+def filterpy_ukf(alpha, beta, kappa, dt, x0, p0, q, r):
+    ukf = pose_ukf(alpha, beta, kappa, dt)
+    ukf.x, ukf.P, ukf.Q, ukf.R = x0.copy(), p0.copy(), q.copy(), r.copy()
+    return ukf
 
 
 def _fx(x, dt, u):
     return np.array(pose_motion(x[0], x[1], x[2], u[0], u[1], dt))
-
-
-def filterpy_ukf(alpha, beta, kappa, dt, x0, p0, q, r):
-    points = MerweScaledSigmaPoints(3, alpha=alpha, beta=beta, kappa=kappa)
-    ukf = UnscentedKalmanFilter(dim_x=3, dim_z=3, dt=dt, hx=lambda s: np.asarray(s, float),
-                                fx=_fx, points=points, x_mean_fn=_circular_mean,
-                                z_mean_fn=_circular_mean, residual_x=_residual,
-                                residual_z=_residual, state_add=_state_add)
-    ukf.x, ukf.P, ukf.Q, ukf.R = x0.copy(), p0.copy(), q.copy(), r.copy()
-    return ukf
 
 
 def _recorded_run(n, dt, seed):
