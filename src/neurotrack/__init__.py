@@ -6,8 +6,11 @@ The public names, listed once here::
     scenario = load_scenario("report", overrides={"sim.duration": 5.0})
     result = simulate(scenario)
     result.metrics(), result.to_pandas()
+    comparison = compare(scenario, controllers=["bioinspired", "conventional"])
+    from neurotrack import plots; plots.figure_path(result)
 """
 
+from neurotrack.compare import Comparison, compare
 from neurotrack.result import COLUMNS, Result, load_run, write_run
 from neurotrack.scenario import (
     Scenario,
@@ -21,11 +24,13 @@ from neurotrack.simulate import SimulationError, simulate
 
 __all__ = [
     "COLUMNS",
+    "Comparison",
     "Result",
     "Scenario",
     "ScenarioError",
     "SimulationError",
     "StabilityWarning",
+    "compare",
     "load_run",
     "load_scenario",
     "preset_names",

@@ -15,6 +15,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
+from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from rich.text import Text
 
@@ -64,30 +65,55 @@ def _format_value(value: float | None) -> str:
     return "—" if value is None else f"{value:.6g}"
 
 
+def _progress(enabled: bool) -> Progress:
+    """A transient progress display on stderr, shown only on a terminal."""
+    console = Console(stderr=True)
+    return Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
+                    TimeElapsedColumn(), console=console, transient=True,
+                    disable=not (enabled and console.is_terminal))
+
+
+def _metrics_table(title: str, metrics: dict[str, Any]) -> Table:
+    from neurotrack.metrics import METRIC_UNITS
+
+    table = Table(title=title)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for name, value in metrics.items():
+        table.add_row(Text(name), Text(_format_value(value)), Text(METRIC_UNITS.get(name, "")))
+    return table
+
+
+Sets = Annotated[
+    Optional[list[str]],
+    typer.Option("--set", metavar="KEY=VALUE",
+                 help="Override one setting, e.g. --set robot.mass=12 (repeatable; VALUE is "
+                      "TOML)."),
+]
+Seed = Annotated[Optional[int], typer.Option("--seed", help="Override sim.seed.")]
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print no results.")]
+AsJson = Annotated[bool, typer.Option("--json", help="Print only the results, as JSON.")]
+NoPlots = Annotated[bool, typer.Option("--no-plots", help="Do not draw the figures.")]
+ScenarioArg = Annotated[
+    str, typer.Argument(help="Preset name (see `neurotrack list`) or path to a .toml file.")
+]
+
+
 @app.command()
 def run(
-    scenario: Annotated[
-        str, typer.Argument(help="Preset name (see `neurotrack list`) or path to a .toml file.")
-    ] = "report",
+    scenario: ScenarioArg = "report",
     out: Annotated[
         Optional[Path],
         typer.Option("--out", help="Output directory (default: out/<scenario name>)."),
     ] = None,
-    seed: Annotated[Optional[int], typer.Option("--seed", help="Override sim.seed.")] = None,
-    sets: Annotated[
-        Optional[list[str]],
-        typer.Option(
-            "--set",
-            metavar="KEY=VALUE",
-            help="Override one setting, e.g. --set robot.mass=12 (repeatable; VALUE is TOML).",
-        ),
-    ] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print no results.")] = False,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print only the metrics, as one JSON object.")
-    ] = False,
+    seed: Seed = None,
+    sets: Sets = None,
+    no_plots: NoPlots = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
 ) -> None:
-    """Simulate one scenario and write metrics.json, timeseries.csv and scenario.toml."""
+    """Simulate one scenario; write metrics.json, timeseries.csv, scenario.toml, figures/."""
     try:
         loaded = _load(scenario, sets or [], seed)
     except ScenarioError as exc:
@@ -98,32 +124,165 @@ def run(
     from neurotrack.result import write_run
     from neurotrack.simulate import SimulationError, simulate
 
-    try:
-        if quiet or as_json:
+    with _progress(not (quiet or as_json)) as progress:
+        task = progress.add_task("simulating (a first run compiles the kernel, ~20 s)",
+                                 total=2)
+        try:
             result = simulate(loaded)
-        else:
-            status = "simulating… (a first run compiles the kernel, ~20 s)"
-            with Console(stderr=True).status(status):
-                result = simulate(loaded)
-    except SimulationError as exc:
-        raise _fail(str(exc), 1) from None
-    try:
-        write_run(result, out_dir)
-    except OSError as exc:
-        raise _fail(f"cannot write the results to {out_dir}: {exc.strerror or exc}", 1) from None
+        except SimulationError as exc:
+            raise _fail(str(exc), 1) from None
+        progress.update(task, advance=1, description="writing results"
+                        + ("" if no_plots else " and figures"))
+        try:
+            write_run(result, out_dir, figures=not no_plots)
+        except OSError as exc:
+            raise _fail(f"cannot write the results to {out_dir}: {exc.strerror or exc}",
+                        1) from None
+        progress.update(task, advance=1)
 
     metrics = result.metrics()
     if as_json:
         typer.echo(json.dumps({name: _json_safe(v) for name, v in metrics.items()}))
     elif not quiet:
-        from neurotrack.metrics import METRIC_UNITS
+        Console().print(_metrics_table(f"{loaded.name}: metrics", metrics))
+        typer.echo(f"results written to {out_dir}", err=True)
 
-        table = Table(title=f"{loaded.name}: metrics")
+
+def _load_run(run_dir: Path):
+    from neurotrack.result import load_run
+
+    if not (run_dir / "timeseries.csv").is_file() or not (run_dir / "scenario.toml").is_file():
+        raise _fail(f"{run_dir}: not a run directory (expected timeseries.csv and "
+                    "scenario.toml, as written by `neurotrack run`)", 2)
+    try:
+        return load_run(run_dir)
+    except ScenarioError as exc:
+        raise _fail(str(exc), 2) from None
+    except ValueError as exc:
+        raise _fail(f"{run_dir}: {exc}", 2) from None
+
+
+@app.command()
+def plot(
+    run_dir: Annotated[Path, typer.Argument(help="A directory written by `neurotrack run`.")],
+) -> None:
+    """Redraw a run's figures into RUN_DIR/figures from its saved results."""
+    result = _load_run(run_dir)
+    from neurotrack.plots import save_figures
+    from neurotrack.result import atomic_directory
+
+    with atomic_directory(run_dir / "figures") as tmp:
+        paths = save_figures(result, tmp)
+    typer.echo(f"{len(paths)} figures written to {run_dir / 'figures'}", err=True)
+
+
+@app.command()
+def animate(
+    run_dir: Annotated[Path, typer.Argument(help="A directory written by `neurotrack run`.")],
+    out: Annotated[Path, typer.Option("--out", help="Output file, .gif (or .mp4 where "
+                                      "ffmpeg is installed).")] = Path("run.gif"),
+    fps: Annotated[int, typer.Option("--fps", min=1, max=60, help="Frames per second.")] = 20,
+    frames: Annotated[int, typer.Option("--frames", min=2, max=2000,
+                                        help="Largest number of frames.")] = 200,
+) -> None:
+    """Animate a saved run: the robot, the reference, the estimate and its uncertainty."""
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise _fail(f"--out {out}: the file must end in .gif or .mp4", 2)
+    result = _load_run(run_dir)
+    from neurotrack.animation import animate as draw
+
+    try:
+        n = draw(result, out, fps=fps, max_frames=frames)
+    except ValueError as exc:
+        raise _fail(str(exc), 2) from None
+    typer.echo(f"{n} frames written to {out}", err=True)
+
+
+@app.command()
+def show(
+    preset: Annotated[str, typer.Argument(help="A preset name (see `neurotrack list`).")],
+) -> None:
+    """Print a preset as TOML, comments included, to copy and edit."""
+    from neurotrack.scenario import preset_text
+
+    try:
+        typer.echo(preset_text(preset), nl=False)
+    except ScenarioError as exc:
+        raise _fail(str(exc), 2) from None
+
+
+@app.command()
+def validate(
+    file: Annotated[Path, typer.Argument(help="A scenario .toml file.")],
+    sets: Sets = None,
+) -> None:
+    """Check a scenario file (and overrides) without running it."""
+    try:
+        loaded = _load(str(file), sets or [], None)
+    except ScenarioError as exc:
+        raise _fail(str(exc), 2) from None
+    typer.echo(f"{file}: valid scenario {loaded.name!r} ({loaded.n_steps} steps)")
+
+
+def _split(text: str | None) -> list[str] | None:
+    return None if text is None else text.split(",")
+
+
+@app.command()
+def compare(
+    scenario: ScenarioArg = "report",
+    controllers: Annotated[Optional[str], typer.Option(
+        "--controllers", help="Comma-separated: bioinspired,conventional.")] = None,
+    estimators: Annotated[Optional[str], typer.Option(
+        "--estimators", help="Comma-separated: ukf,ekf,oracle.")] = None,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="Output directory (default: out/<scenario name>-compare).")] = None,
+    seed: Seed = None,
+    sets: Sets = None,
+    no_plots: NoPlots = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
+) -> None:
+    """Run one scenario under several controllers or estimators, with identical noise."""
+    from neurotrack.compare import compare as run_all
+    from neurotrack.compare import variants, write_comparison
+    from neurotrack.metrics import METRIC_UNITS
+    from neurotrack.simulate import SimulationError
+
+    try:
+        loaded = _load(scenario, sets or [], seed)
+        n_runs = len(variants(loaded, _split(controllers), _split(estimators)))
+    except ScenarioError as exc:
+        raise _fail(str(exc), 2) from None
+    out_dir = out if out is not None else Path("out") / f"{loaded.name}-compare"
+    with _progress(not (quiet or as_json)) as progress:
+        task = progress.add_task("simulating", total=n_runs + 1)
+        try:
+            comparison = run_all(loaded, _split(controllers), _split(estimators),
+                                 on_run=lambda label: progress.advance(task))
+        except SimulationError as exc:
+            raise _fail(str(exc), 1) from None
+        progress.update(task, description="writing results")
+        try:
+            write_comparison(comparison, out_dir, figures=not no_plots)
+        except OSError as exc:
+            raise _fail(f"cannot write the results to {out_dir}: {exc.strerror or exc}",
+                        1) from None
+        progress.advance(task)
+    rows = comparison.table()
+    if as_json:
+        typer.echo(json.dumps([{k: _json_safe(v) for k, v in row.items()} for row in rows]))
+    elif not quiet:
+        table = Table(title=f"{loaded.name}: comparison (same seed, same noise)")
         table.add_column("metric")
-        table.add_column("value", justify="right")
+        for row in rows:
+            table.add_column(str(row["label"]), justify="right")
         table.add_column("unit")
-        for name, value in metrics.items():
-            table.add_row(Text(name), Text(_format_value(value)), Text(METRIC_UNITS.get(name, "")))
+        for name in rows[0]:
+            if name == "label":
+                continue
+            table.add_row(Text(name), *(Text(_format_value(row[name])) for row in rows),
+                          Text(METRIC_UNITS.get(name, "")))
         Console().print(table)
         typer.echo(f"results written to {out_dir}", err=True)
 

@@ -42,6 +42,7 @@ import math
 import os
 import shutil
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,36 +125,19 @@ def _json_value(x):
     return x
 
 
-def write_run(result: Result, out_dir: str | os.PathLike) -> Path:
-    """Write ``metrics.json``, ``timeseries.csv`` and ``scenario.toml`` into ``out_dir``.
+@contextmanager
+def atomic_directory(out_dir: str | os.PathLike):
+    """Build a directory in a fresh temporary sibling, then move it into place.
 
-    The files are written into a fresh temporary directory beside ``out_dir``, which then
-    replaces ``out_dir`` in one rename: a reader never sees a half-written run, and a
-    failure leaves any earlier ``out_dir`` untouched.
-
-    Parameters
-    ----------
-    result : Result
-    out_dir : path
-        Target directory (created, or replaced if it exists).
-
-    Returns
-    -------
-    Path
-        ``out_dir``.
+    Yields the temporary path; when the block succeeds it replaces ``out_dir`` in one
+    rename (an earlier ``out_dir`` is moved aside first and then removed), so a reader
+    never sees a half-written directory and a failure leaves ``out_dir`` untouched.
     """
-    from neurotrack.scenario import scenario_to_toml
-
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        metrics = {k: _json_value(v) for k, v in result.metrics().items()}
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        # 17 significant digits: the CSV reloads to the same float64 values bit for bit.
-        np.savetxt(tmp / "timeseries.csv", result.data, delimiter=",", fmt="%.17g",
-                   header=",".join(COLUMNS), comments="")
-        (tmp / "scenario.toml").write_text(scenario_to_toml(result.scenario))
+        yield tmp
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
             os.replace(out, old / out.name)
@@ -164,7 +148,47 @@ def write_run(result: Result, out_dir: str | os.PathLike) -> Path:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return out
+
+
+def write_run_files(result: Result, directory: Path, figures: bool = False) -> None:
+    """Write a run's files into an existing directory (see :func:`write_run`)."""
+    from neurotrack.scenario import scenario_to_toml
+
+    metrics = {k: _json_value(v) for k, v in result.metrics().items()}
+    (directory / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    # 17 significant digits: the CSV reloads to the same float64 values bit for bit.
+    np.savetxt(directory / "timeseries.csv", result.data, delimiter=",", fmt="%.17g",
+               header=",".join(COLUMNS), comments="")
+    (directory / "scenario.toml").write_text(scenario_to_toml(result.scenario))
+    if figures:
+        from neurotrack.plots import save_figures
+
+        (directory / "figures").mkdir()
+        save_figures(result, directory / "figures")
+
+
+def write_run(result: Result, out_dir: str | os.PathLike, figures: bool = False) -> Path:
+    """Write ``metrics.json``, ``timeseries.csv`` and ``scenario.toml`` into ``out_dir``.
+
+    All files are written into a temporary directory that then replaces ``out_dir`` in
+    one rename (:func:`atomic_directory`).
+
+    Parameters
+    ----------
+    result : Result
+    out_dir : path
+        Target directory (created, or replaced if it exists).
+    figures : bool
+        Also draw the figures of ``neurotrack.plots`` into ``out_dir/figures``.
+
+    Returns
+    -------
+    Path
+        ``out_dir``.
+    """
+    with atomic_directory(out_dir) as tmp:
+        write_run_files(result, tmp, figures)
+    return Path(out_dir)
 
 
 def load_run(out_dir: str | os.PathLike) -> Result:

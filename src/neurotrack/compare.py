@@ -1,0 +1,171 @@
+"""Run one scenario under several controllers and/or estimators and tabulate the results.
+
+Every variant keeps the scenario's seed, so all of them draw the same random numbers from
+the same streams (``neurotrack.sensors``): the noise realisations are identical and the
+differences in the table are the controller's or estimator's alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from neurotrack.result import Result, atomic_directory, write_run_files
+from neurotrack.scenario import Scenario, ScenarioError, validate_scenario
+from neurotrack.simulate import simulate
+
+CONTROLLERS = ("bioinspired", "conventional")
+ESTIMATORS = ("ukf", "ekf", "oracle")
+
+TABLE_METRICS = (
+    "velocity_jump",
+    "angular_velocity_jump",
+    "peak_v_cmd",
+    "peak_torque",
+    "position_rmse",
+    "heading_rmse",
+    "pose_estimate_rmse",
+    "final_position_error",
+    "settling_time",
+    "control_effort",
+)
+"""The metrics of the comparison table, in column order."""
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The runs of a comparison.
+
+    Attributes
+    ----------
+    results : dict of str to Result
+        One run per variant, keyed by its label (``"bioinspired"``, ``"ukf"``, or
+        ``"bioinspired/ukf"`` when both axes vary), in the order asked for.
+    """
+
+    results: dict[str, Result]
+
+    def table(self) -> list[dict[str, object]]:
+        """One row per variant: ``label`` and the :data:`TABLE_METRICS`."""
+        rows = []
+        for label, result in self.results.items():
+            metrics = result.metrics()
+            rows.append({"label": label, **{name: metrics[name] for name in TABLE_METRICS}})
+        return rows
+
+    def to_pandas(self):
+        """The table as a ``pandas.DataFrame`` indexed by label (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.table()).set_index("label")
+
+
+def _names(values: Sequence[str] | None, allowed: Sequence[str], key: str) -> list[str | None]:
+    if values is None:
+        return [None]
+    values = [v.strip() for v in values]
+    if not values or any(not v for v in values):
+        raise ScenarioError(f"{key}: expected a comma-separated list of {', '.join(allowed)}")
+    unknown = [v for v in values if v not in allowed]
+    if unknown:
+        raise ScenarioError(f"{key}: unknown {', '.join(map(repr, unknown))}; "
+                            f"allowed: {', '.join(allowed)}")
+    if len(set(values)) != len(values):
+        raise ScenarioError(f"{key}: each name may appear once (got {', '.join(values)})")
+    return list(values)
+
+
+def variants(scenario: Scenario, controllers: Sequence[str] | None = None,
+             estimators: Sequence[str] | None = None) -> dict[str, Scenario]:
+    """The validated scenarios of a comparison, keyed by label.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The base scenario (its seed is kept by every variant).
+    controllers, estimators : sequence of str, optional
+        ``controller.kind`` and ``estimator.kind`` values; at least one of the two.
+
+    Raises
+    ------
+    ScenarioError
+        Unknown names, an empty list, neither axis given, or a variant that is not a
+        valid scenario (e.g. the oracle-only kinematic mode with a UKF).
+    """
+    if controllers is None and estimators is None:
+        raise ScenarioError("compare: give --controllers and/or --estimators, e.g. "
+                            "--controllers bioinspired,conventional")
+    ctrl = _names(controllers, CONTROLLERS, "controllers")
+    est = _names(estimators, ESTIMATORS, "estimators")
+    base = scenario.model_dump()
+    out = {}
+    for c, e in itertools.product(ctrl, est):
+        data = {**base, "controller": dict(base["controller"]),
+                "estimator": dict(base["estimator"])}
+        if c is not None:
+            data["controller"]["kind"] = c
+        if e is not None:
+            data["estimator"]["kind"] = e
+        label = "/".join(x for x in (c, e) if x is not None)
+        out[label] = validate_scenario(data, f"compare variant {label!r}")
+    return out
+
+
+def compare(scenario: Scenario, controllers: Sequence[str] | None = None,
+            estimators: Sequence[str] | None = None, on_run=None) -> Comparison:
+    """Run a scenario once per controller and/or estimator, with the same noise.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controllers, estimators : sequence of str, optional
+        See :func:`variants`; both given means every pair.
+    on_run : callable, optional
+        Called with the label after each run (for progress displays).
+
+    Returns
+    -------
+    Comparison
+    """
+    results = {}
+    for label, variant in variants(scenario, controllers, estimators).items():
+        results[label] = simulate(variant)
+        if on_run is not None:
+            on_run(label)
+    return Comparison(results)
+
+
+def _dir_name(label: str) -> str:
+    return label.replace("/", "-")
+
+
+def write_comparison(comparison: Comparison, out_dir: str | os.PathLike,
+                     figures: bool = True) -> Path:
+    """Write ``comparison.csv``, one run directory per variant and the overlay figures.
+
+    Layout: ``out_dir/comparison.csv``; ``out_dir/<label>/`` as written by
+    :func:`neurotrack.result.write_run` (``/`` in a label becomes ``-``); with ``figures``,
+    ``out_dir/figures/compare_*.png``.  Written atomically as a whole.
+    """
+    rows = comparison.table()
+    with atomic_directory(out_dir) as tmp:
+        with open(tmp / "comparison.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({k: ("" if v is None else repr(v) if isinstance(v, float)
+                                     else v) for k, v in row.items()})
+        for label, result in comparison.results.items():
+            run_dir = tmp / _dir_name(label)
+            run_dir.mkdir()
+            write_run_files(result, run_dir)
+        if figures:
+            from neurotrack.plots import save_comparison_figures
+
+            (tmp / "figures").mkdir()
+            save_comparison_figures(comparison.results, tmp / "figures")
+    return Path(out_dir)
