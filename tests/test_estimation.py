@@ -270,3 +270,20 @@ def test_input_noise_cov_is_the_rotated_velocity_noise():
     input_noise_cov(theta, np.array([4e-6, 9e-6]), floor, out)
     g = np.array([[math.cos(theta), 0.0], [math.sin(theta), 0.0], [0.0, 1.0]])
     np.testing.assert_allclose(out, g @ np.diag([4e-6, 9e-6]) @ g.T + floor, atol=1e-20)
+
+
+@given(st.integers(0, 10_000), st.booleans())
+def test_kf_update_is_the_identity_update_for_two_states(seed, gated):
+    """The written-out 2×2 update used at every step equals the generic one."""
+    from neurotrack.estimation.kalman import kf_update
+
+    rng = np.random.default_rng(seed)
+    x, p, r = rng.normal(size=2), _spd(2, seed, 0.01), _spd(2, seed + 1, 0.01)
+    z = x + rng.normal(0.0, 0.3, 2)
+    gate = 1.0 if gated else INF
+    x1, p1, nis1, ok1 = our_linear_update(x, p, z, r, gate=gate)
+    x2, p2 = np.empty(2), np.empty((2, 2))
+    nis2, ok2 = kf_update(x, p, z, r, gate, x2, p2)
+    assert ok1 == ok2 and nis1 == pytest.approx(nis2, rel=1e-12)
+    np.testing.assert_allclose(x2, x1, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(p2, p1, rtol=0, atol=1e-13)

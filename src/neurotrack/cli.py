@@ -73,6 +73,15 @@ def _progress(enabled: bool) -> Progress:
                     disable=not (enabled and console.is_terminal))
 
 
+def _write(writer, what, out_dir: Path, figures: bool) -> None:
+    """Call a result writer; a failing file system is exit 1 with one line."""
+    try:
+        writer(what, out_dir, figures=figures)
+    except OSError as exc:
+        raise _fail(f"cannot write the results to {out_dir}: {exc.strerror or exc}",
+                    1) from None
+
+
 def _metrics_table(title: str, metrics: dict[str, Any]) -> Table:
     from neurotrack.metrics import METRIC_UNITS
 
@@ -133,11 +142,7 @@ def run(
             raise _fail(str(exc), 1) from None
         progress.update(task, advance=1, description="writing results"
                         + ("" if no_plots else " and figures"))
-        try:
-            write_run(result, out_dir, figures=not no_plots)
-        except OSError as exc:
-            raise _fail(f"cannot write the results to {out_dir}: {exc.strerror or exc}",
-                        1) from None
+        _write(write_run, result, out_dir, figures=not no_plots)
         progress.update(task, advance=1)
 
     metrics = result.metrics()
@@ -263,11 +268,7 @@ def compare(
         except SimulationError as exc:
             raise _fail(str(exc), 1) from None
         progress.update(task, description="writing results")
-        try:
-            write_comparison(comparison, out_dir, figures=not no_plots)
-        except OSError as exc:
-            raise _fail(f"cannot write the results to {out_dir}: {exc.strerror or exc}",
-                        1) from None
+        _write(write_comparison, comparison, out_dir, figures=not no_plots)
         progress.advance(task)
     rows = comparison.table()
     if as_json:

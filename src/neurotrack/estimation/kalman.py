@@ -17,7 +17,13 @@ import math
 from numba import njit
 
 from neurotrack.control.tracking_error import wrap_angle
-from neurotrack.estimation.linalg import spd_inverse, symmetrize
+from neurotrack.estimation.linalg import (
+    matmul,
+    quadratic_form,
+    spd_inverse,
+    sub_matmul_t,
+    symmetrize,
+)
 
 
 @njit(cache=True)
@@ -146,55 +152,32 @@ def identity_update(x, p, z, r, angle, gate, x_out, p_out, work):
     if not spd_inverse(s, s_inv, chol):
         x_out[:] = x
         p_out[:, :] = p
-        return float("nan"), False
-    # The innovation is kept in x_out until the gain is applied.
-    for i in range(n):
-        x_out[i] = z[i] - x[i]
+        return math.nan, False
+    y = z - x
     if angle >= 0:
-        x_out[angle] = wrap_angle(x_out[angle])
-    nis = 0.0
-    for i in range(n):
-        for j in range(n):
-            nis += x_out[i] * s_inv[i, j] * x_out[j]
+        y[angle] = wrap_angle(y[angle])
+    nis = quadratic_form(y, s_inv)
     if nis > gate:
         x_out[:] = x
         p_out[:, :] = p
         return nis, False
+    matmul(p, s_inv, k)
     for i in range(n):
+        acc = x[i]
         for j in range(n):
-            acc = 0.0
-            for m in range(n):
-                acc += p[i, m] * s_inv[m, j]
-            k[i, j] = acc
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += k[i, j] * x_out[j]
-        chol[0, i] = acc
-    for i in range(n):
-        x_out[i] = x[i] + chol[0, i]
+            acc += k[i, j] * y[j]
+        x_out[i] = acc
     if angle >= 0:
         x_out[angle] = wrap_angle(x_out[angle])
-    # a = (I - K) P
-    for i in range(n):
-        for j in range(n):
-            acc = p[i, j]
-            for m in range(n):
-                acc -= k[i, m] * p[m, j]
-            a[i, j] = acc
-    # s = K R (reusing the buffer)
+    # Joseph form with A = I - K: P₊ = A P Aᵀ + K R Kᵀ = A P - (A P) Kᵀ + (K R) Kᵀ.
+    sub_matmul_t(p, k, p, a)          # A P = P - K P (P symmetric)
+    matmul(k, r, s)                   # K R
+    sub_matmul_t(a, a, k, p_out)      # A P - (A P) Kᵀ
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for m in range(n):
-                acc += k[i, m] * r[m, j]
-            s[i, j] = acc
-    for i in range(n):
-        for j in range(n):
-            acc = a[i, j]
-            for m in range(n):
-                acc -= a[i, m] * k[j, m]
                 acc += s[i, m] * k[j, m]
-            p_out[i, j] = acc
+            p_out[i, j] += acc
     symmetrize(p_out)
     return nis, True

@@ -131,3 +131,37 @@ def repair_covariance(p, work):
             return 1
         eps *= 10.0
     return 1
+
+
+@njit(cache=True)
+def matmul(a, b, out):
+    """out = a b for small dense matrices (``out`` must not alias ``a`` or ``b``)."""
+    for i in range(a.shape[0]):
+        for j in range(b.shape[1]):
+            acc = 0.0
+            for m in range(a.shape[1]):
+                acc += a[i, m] * b[m, j]
+            out[i, j] = acc
+
+
+@njit(cache=True)
+def sub_matmul_t(c, a, b, out):
+    """out = c - a bᵀ for small dense matrices (``out`` may alias ``c`` only)."""
+    for i in range(c.shape[0]):
+        for j in range(c.shape[1]):
+            acc = c[i, j]
+            for m in range(a.shape[1]):
+                acc -= a[i, m] * b[j, m]
+            out[i, j] = acc
+
+
+@njit(cache=True)
+def quadratic_form(y, m):
+    """yᵀ M y."""
+    acc = 0.0
+    for i in range(y.shape[0]):
+        row = 0.0
+        for j in range(y.shape[0]):
+            row += m[i, j] * y[j]
+        acc += y[i] * row
+    return acc

@@ -22,7 +22,15 @@ import numpy as np
 from numba import njit
 
 from neurotrack.control.tracking_error import wrap_angle
-from neurotrack.estimation.linalg import cholesky_lower, repair_covariance, spd_inverse, symmetrize
+from neurotrack.estimation.linalg import (
+    cholesky_lower,
+    matmul,
+    quadratic_form,
+    repair_covariance,
+    spd_inverse,
+    sub_matmul_t,
+    symmetrize,
+)
 from neurotrack.estimation.pose_model import ANGLE, pose_motion
 
 
@@ -257,41 +265,22 @@ def ukf_update(x, p, z, r, wm, wc, n_plus_lambda, gate, x_out, p_out, sig, work)
     if not spd_inverse(s, s_inv, chol):
         x_out[:] = x
         p_out[:, :] = p
-        return float("nan"), False, repairs
-    y0 = z[0] - zhat[0]
-    y1 = z[1] - zhat[1]
-    y2 = wrap_angle(z[2] - zhat[2])
-    nis = 0.0
-    for a in range(n):
-        ya = y0 if a == 0 else (y1 if a == 1 else y2)
-        for b in range(n):
-            yb = y0 if b == 0 else (y1 if b == 1 else y2)
-            nis += ya * s_inv[a, b] * yb
+        return math.nan, False, repairs
+    y = z - zhat
+    y[ANGLE] = wrap_angle(y[ANGLE])
+    nis = quadratic_form(y, s_inv)
     if nis > gate:
         x_out[:] = x
         p_out[:, :] = p
         return nis, False, repairs
-    # K = P_xz S⁻¹ (into chol), then K S (into ks).
+    matmul(pxz, s_inv, chol)          # K = P_xz S⁻¹
+    matmul(chol, s, ks)               # K S
     for a in range(n):
+        acc = x[a]
         for b in range(n):
-            acc = 0.0
-            for m in range(n):
-                acc += pxz[a, m] * s_inv[m, b]
-            chol[a, b] = acc
-    for a in range(n):
-        for b in range(n):
-            acc = 0.0
-            for m in range(n):
-                acc += chol[a, m] * s[m, b]
-            ks[a, b] = acc
-    for a in range(n):
-        x_out[a] = x[a] + chol[a, 0] * y0 + chol[a, 1] * y1 + chol[a, 2] * y2
+            acc += chol[a, b] * y[b]
+        x_out[a] = acc
     x_out[ANGLE] = wrap_angle(x_out[ANGLE])
-    for a in range(n):
-        for b in range(n):
-            acc = p[a, b]
-            for m in range(n):
-                acc -= ks[a, m] * chol[b, m]
-            p_out[a, b] = acc
+    sub_matmul_t(p, ks, chol, p_out)  # P⁻ - (K S) Kᵀ
     symmetrize(p_out)
     return nis, True, repairs

@@ -1,0 +1,595 @@
+"""Result -> figures: the report's figures 1-6 and a few more, and comparisons of runs.
+
+Every function takes a :class:`neurotrack.result.Result` (or a mapping label -> Result)
+and returns a :class:`matplotlib.figure.Figure` built directly, with an Agg canvas, so
+no pyplot state and no global backend setting is touched. Figures are about 7 × 4 in at
+100 dpi with the ``constrained`` layout; axes carry their units, figures with more than
+one line a legend.
+
+=========================  ==========================================================
+file stem                  figure
+=========================  ==========================================================
+fig1_velocity              report fig. 1: KF on v (true, reading, estimate, command)
+fig2_angular_velocity      report fig. 2: the same for ω
+fig3_x_error               report fig. 3: pose filter x error with its ±2σ band
+fig4_y_error               report fig. 4: the same for y
+fig5_theta_error           report fig. 5: the same for θ
+fig6_path                  report fig. 6: reference, true and estimated path, 2σ ellipses
+tracking_errors            e_D, e_L (m) and e_θ (rad)
+commands                   v_r, ω_r with the true v, ω; wheel torques τ_R, τ_L
+lyapunov                   V1 (52) and V2 (59)
+=========================  ==========================================================
+
+:data:`FIGURES` maps each stem to its function and :func:`save_figures` writes them all;
+:func:`save_comparison_figures` writes ``compare_commands``, ``compare_paths`` and
+``compare_errors`` for several runs of one scenario.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import tempfile
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import EllipseCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Ellipse
+
+FIGSIZE = (7.0, 4.0)
+"""Size of every figure, inches."""
+
+DPI = 100
+"""Resolution of every figure, dots per inch."""
+
+ELLIPSE_COUNT = 15
+"""Number of 2σ position ellipses drawn by :func:`figure_path`."""
+
+# One colour per signal, the same in every figure.
+_C_REF = "0.35"
+_C_TRUE = "C0"
+_C_HAT = "C1"
+_C_READING = "0.55"
+_C_CMD = "C2"
+_C_BAND = "C1"
+
+_COMPONENTS = {
+    # component: (true column, estimate column, reading column, variance column, unit, symbol)
+    "x": ("x", "x_hat", "z_x", "P_xx", "m", "x"),
+    "y": ("y", "y_hat", "z_y", "P_yy", "m", "y"),
+    "theta": ("theta", "theta_hat", "z_theta", "P_thth", "rad", "θ"),
+}
+
+
+def evenly_spaced_rows(n_rows: int, count: int) -> np.ndarray:
+    """Indices of ``count`` rows spread evenly over ``n_rows``, first and last included.
+
+    Parameters
+    ----------
+    n_rows : int
+        Number of rows, ≥ 1.
+    count : int
+        Number of indices wanted; capped at ``n_rows`` so that no row repeats.
+
+    Returns
+    -------
+    ndarray of int, shape (min(count, n_rows),)
+        Strictly increasing row indices (``round(linspace(0, n_rows - 1, count))``).
+    """
+    count = max(1, min(int(count), int(n_rows)))
+    return np.round(np.linspace(0, n_rows - 1, count)).astype(int)
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-π, π), rad."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _new_figure(nrows: int = 1, *, sharex: bool = True):
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return fig, axes
+
+
+def _name(result) -> str:
+    return getattr(result.scenario, "name", "") or "run"
+
+
+def _estimator_label(result) -> str:
+    """E.g. "UKF + KF", "EKF", "oracle": what produced the estimates of the run."""
+    est = getattr(result.scenario, "estimator", None)
+    if est is None:
+        return "estimate"
+    if est.kind == "oracle":
+        return "oracle"
+    pose = est.kind.upper()
+    return f"{pose} + KF" if est.velocity_filter == "kf" else pose
+
+
+def _velocity_kf_label(result) -> str:
+    est = getattr(result.scenario, "estimator", None)
+    if est is None:
+        return "estimate"
+    if est.kind == "oracle":
+        return "oracle"
+    return "KF" if est.velocity_filter == "kf" else "no filter"
+
+
+def _twist_figure(result, *, true_col, reading_col, hat_col, cmd_col, symbol, unit, what):
+    fig, (ax,) = _new_figure()
+    t = result.t
+    ax.plot(t, result[true_col], color=_C_TRUE, lw=1.6, label=f"true {symbol}")
+    ax.plot(t, result[reading_col], color=_C_READING, ls="none", marker=".", ms=2.0,
+            alpha=0.5, label=f"measured {symbol}")
+    ax.plot(t, result[hat_col], color=_C_HAT, lw=1.2,
+            label=f"estimated {symbol} ({_velocity_kf_label(result)})")
+    ax.plot(t, result[cmd_col], color=_C_CMD, lw=1.2, ls="--", label=f"commanded {symbol}")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"{symbol} ({unit})")
+    ax.set_title(f"{what} {symbol}: true, measured, estimated, commanded  [{_name(result)}]")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def figure_velocity(result) -> Figure:
+    """Report fig. 1: the Kalman filter on the linear velocity v.
+
+    Lines, in this order: true v, measured v (``z_v``, dots, gaps where no reading came),
+    estimated v (``v_hat``), commanded v (``v_cmd``, dashed), all against t.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    return _twist_figure(result, true_col="v", reading_col="z_v", hat_col="v_hat",
+                         cmd_col="v_cmd", symbol="v", unit="m/s", what="Linear velocity")
+
+
+def figure_angular_velocity(result) -> Figure:
+    """Report fig. 2: the Kalman filter on the angular velocity ω.
+
+    Lines, in this order: true ω, measured ω (``z_omega``, dots, gaps where no reading
+    came), estimated ω (``omega_hat``), commanded ω (``omega_cmd``, dashed), against t.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    return _twist_figure(result, true_col="omega", reading_col="z_omega",
+                         hat_col="omega_hat", cmd_col="omega_cmd", symbol="ω",
+                         unit="rad/s", what="Angular velocity")
+
+
+def figure_estimate_error(result, component: str) -> Figure:
+    """Report figs. 3-5: error of the pose estimate in one component, with its 2σ band.
+
+    The error is truth − estimate (for θ wrapped to [-π, π)). The band is
+    ±2·sqrt(P) with P the filter's variance of that component (``P_xx``, ``P_yy`` or
+    ``P_thth``); a consistent filter keeps about 95 % of the error inside it. With the
+    oracle estimator P = 0 and the band is drawn flat at 0. The reading error
+    (truth − reading, only where a pose reading came) is shown as faint dots, to compare
+    the filter with using the raw readings.
+
+    Artists: lines, in this order, estimate error and reading error; the band is the
+    axes' one ``PolyCollection`` (from ``fill_between``).
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+    component : {"x", "y", "theta"}
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        For another ``component``.
+    """
+    try:
+        true_col, hat_col, z_col, p_col, unit, symbol = _COMPONENTS[component]
+    except KeyError:
+        raise ValueError(f"component must be one of {', '.join(map(repr, _COMPONENTS))}, "
+                         f"got {component!r}") from None
+    t = result.t
+    err = result[true_col] - result[hat_col]
+    z_err = result[true_col] - result[z_col]
+    if component == "theta":
+        err, z_err = wrap_angle(err), wrap_angle(z_err)
+    two_sigma = 2.0 * np.sqrt(result[p_col])
+    fig, (ax,) = _new_figure()
+    ax.fill_between(t, -two_sigma, two_sigma, color=_C_BAND, alpha=0.2, lw=0,
+                    label=f"±2σ (from {p_col})")
+    ax.plot(t, err, color=_C_TRUE, lw=1.2, label="estimate error (true − estimate)")
+    ax.plot(t, z_err, color=_C_READING, ls="none", marker=".", ms=2.5, alpha=0.6,
+            label="reading error (true − reading)")
+    ax.axhline(0.0, color="0.2", lw=0.6)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"{symbol} error ({unit})")
+    ax.set_title(f"{_estimator_label(result)}: {symbol} estimate error  [{_name(result)}]")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def position_ellipses(result, count: int = ELLIPSE_COUNT, *, ax=None) -> EllipseCollection:
+    """2σ ellipses of the position estimate at ``count`` evenly spaced rows.
+
+    The result records only the diagonal of the pose covariance (no P_xy), so the
+    ellipses are axis-aligned: full width 2·2·sqrt(P_xx), full height 2·2·sqrt(P_yy),
+    centred on (x_hat, y_hat) at the rows of :func:`evenly_spaced_rows`.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+    count : int
+    ax : matplotlib.axes.Axes, optional
+        If given, the collection is drawn in its data coordinates.
+
+    Returns
+    -------
+    matplotlib.collections.EllipseCollection
+    """
+    rows = evenly_spaced_rows(result.data.shape[0], count)
+    widths = 4.0 * np.sqrt(result["P_xx"][rows])
+    heights = 4.0 * np.sqrt(result["P_yy"][rows])
+    offsets = np.column_stack([result["x_hat"][rows], result["y_hat"][rows]])
+    kwargs = {"offset_transform": ax.transData} if ax is not None else {}
+    coll = EllipseCollection(widths, heights, np.zeros_like(widths), units="xy",
+                             offsets=offsets, facecolors="none", edgecolors=_C_HAT,
+                             linewidths=0.9, alpha=0.9, **kwargs)
+    if ax is not None:
+        ax.add_collection(coll, autolim=False)
+    return coll
+
+
+def figure_path(result) -> Figure:
+    """Report fig. 6 ("UKF + KF"): the full loop in the plane.
+
+    Lines, in this order: reference path (x_ref, y_ref), true path (x, y), estimated
+    path (x_hat, y_hat); start markers (a scatter) for the reference and the robot; and
+    2σ ellipses of the position estimate at :data:`ELLIPSE_COUNT` evenly spaced times.
+    The result holds only the diagonal of the pose covariance (P_xx, P_yy; there is no
+    P_xy), so the ellipses are **axis-aligned**: full width 2·2·sqrt(P_xx), full height
+    2·2·sqrt(P_yy). Equal aspect.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, (ax,) = _new_figure()
+    ax.plot(result["x_ref"], result["y_ref"], color=_C_REF, lw=1.2, ls="--",
+            label="reference")
+    ax.plot(result["x"], result["y"], color=_C_TRUE, lw=1.6, label="true")
+    ax.plot(result["x_hat"], result["y_hat"], color=_C_HAT, lw=1.0,
+            label=f"estimated ({_estimator_label(result)})")
+    ax.scatter([result["x_ref"][0], result["x"][0]], [result["y_ref"][0], result["y"][0]],
+               marker="o", s=[30, 30], c=[_C_REF, _C_TRUE], zorder=3, edgecolors="k",
+               linewidths=0.5)
+    position_ellipses(result, ELLIPSE_COUNT, ax=ax)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{_estimator_label(result)}: reference, true and estimated path  "
+                 f"[{_name(result)}]")
+    handles, labels = ax.get_legend_handles_labels()
+    handles += [Line2D([], [], ls="none", marker="o", mfc="w", mec="k", ms=5),
+                Ellipse((0, 0), 1, 1, fill=False, edgecolor=_C_HAT)]
+    labels += ["start", "2σ position (axis-aligned)"]
+    fig.legend(handles, labels, loc="outside right upper", fontsize="small")
+    return fig
+
+
+def figure_tracking_errors(result) -> Figure:
+    """Body-frame tracking errors of the truth against the reference, report eq. (33).
+
+    Two stacked axes: top e_D and e_L (m), bottom e_θ (rad), against t.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, (ax1, ax2) = _new_figure(2)
+    t = result.t
+    ax1.plot(t, result["e_d"], color="C0", lw=1.2, label="$e_D$ (driving)")
+    ax1.plot(t, result["e_l"], color="C3", lw=1.2, label="$e_L$ (lateral)")
+    ax1.set_ylabel("error (m)")
+    ax1.legend(loc="best", fontsize="small")
+    ax2.plot(t, result["e_theta"], color="C4", lw=1.2, label=r"$e_\theta$")
+    ax2.set_ylabel(r"$e_\theta$ (rad)")
+    ax2.set_xlabel("t (s)")
+    ax1.set_title(f"Tracking errors, truth against reference  [{_name(result)}]")
+    return fig
+
+
+def figure_commands(result) -> Figure:
+    """Velocity commands and wheel torques.
+
+    Top axes, lines in this order: v_cmd (dashed), true v, ω_cmd (dashed), true ω (v in
+    m/s and ω in rad/s share the axis). Bottom axes: τ_R, τ_L (N·m); in the kinematic
+    mode the torques are all NaN and the bottom axes hold only a note saying so.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, (ax1, ax2) = _new_figure(2)
+    t = result.t
+    ax1.plot(t, result["v_cmd"], color="C0", lw=1.2, ls="--", label="$v_r$ command")
+    ax1.plot(t, result["v"], color="C0", lw=1.0, alpha=0.6, label="true v")
+    ax1.plot(t, result["omega_cmd"], color="C3", lw=1.2, ls="--", label=r"$\omega_r$ command")
+    ax1.plot(t, result["omega"], color="C3", lw=1.0, alpha=0.6, label="true ω")
+    ax1.set_ylabel("v (m/s), ω (rad/s)")
+    ax1.legend(loc="best", fontsize="small", ncols=2)
+    tau_r, tau_l = result["tau_r"], result["tau_l"]
+    if np.all(np.isnan(tau_r)) and np.all(np.isnan(tau_l)):
+        ax2.text(0.5, 0.5, "no torques: kinematic mode (v = v_r, ω = ω_r, no dynamics)",
+                 transform=ax2.transAxes, ha="center", va="center", color="0.3")
+        ax2.set_yticks([])
+    else:
+        ax2.plot(t, tau_r, color="C2", lw=1.2, label=r"$\tau_R$ (right)")
+        ax2.plot(t, tau_l, color="C5", lw=1.2, label=r"$\tau_L$ (left)")
+        ax2.legend(loc="best", fontsize="small")
+    ax2.set_ylabel("torque (N·m)")
+    ax2.set_xlabel("t (s)")
+    ax1.set_title(f"Commands and wheel torques  [{_name(result)}]")
+    return fig
+
+
+def figure_lyapunov(result) -> Figure:
+    """Lyapunov functions V1 (kinematic, report eq. 52) and V2 (with the velocity errors,
+    eq. 59) of the true errors, against t; log y axis when all values are positive.
+
+    Lines, in this order: V1, V2.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, (ax,) = _new_figure()
+    t = result.t
+    v1, v2 = result["V1"], result["V2"]
+    ax.plot(t, v1, color="C0", lw=1.4, label="$V_1$ (52)")
+    ax.plot(t, v2, color="C3", lw=1.2, ls="--", label="$V_2$ (59)")
+    both = np.concatenate([v1, v2])
+    both = both[np.isfinite(both)]
+    if both.size and np.all(both > 0):
+        ax.set_yscale("log")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("V (dimensionless)")
+    ax.set_title(f"Lyapunov functions of the true errors  [{_name(result)}]")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+FIGURES: Mapping[str, Callable[..., Figure]] = MappingProxyType({
+    "fig1_velocity": figure_velocity,
+    "fig2_angular_velocity": figure_angular_velocity,
+    "fig3_x_error": functools.partial(figure_estimate_error, component="x"),
+    "fig4_y_error": functools.partial(figure_estimate_error, component="y"),
+    "fig5_theta_error": functools.partial(figure_estimate_error, component="theta"),
+    "fig6_path": figure_path,
+    "tracking_errors": figure_tracking_errors,
+    "commands": figure_commands,
+    "lyapunov": figure_lyapunov,
+})
+"""File stem -> function ``f(result) -> Figure``, in the order of the report."""
+
+
+# ---------------------------------------------------------------- comparisons
+
+def _check_results(results) -> list[tuple[str, object]]:
+    items = list(results.items())
+    if not items:
+        raise ValueError("results is empty: give at least one label -> Result")
+    return items
+
+
+def figure_compare_commands(results: Mapping[str, object]) -> Figure:
+    """Velocity commands of several runs of one scenario, overlaid.
+
+    Two stacked axes: v_cmd (m/s) on top, ω_cmd (rad/s) below; one line per label in
+    each, in the mapping's order, colour ``C{i}`` for the i-th label.
+
+    Parameters
+    ----------
+    results : Mapping[str, Result]
+        Label -> run (e.g. one per controller or estimator).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    items = _check_results(results)
+    fig, (ax1, ax2) = _new_figure(2)
+    for i, (label, res) in enumerate(items):
+        ax1.plot(res.t, res["v_cmd"], color=f"C{i}", lw=1.2, label=label)
+        ax2.plot(res.t, res["omega_cmd"], color=f"C{i}", lw=1.2, label=label)
+    ax1.set_ylabel("$v_r$ (m/s)")
+    ax2.set_ylabel(r"$\omega_r$ (rad/s)")
+    ax2.set_xlabel("t (s)")
+    ax1.legend(loc="best", fontsize="small")
+    ax1.set_title(f"Velocity commands  [{_name(items[0][1])}]")
+    return fig
+
+
+def figure_compare_paths(results: Mapping[str, object]) -> Figure:
+    """True paths of several runs of one scenario, with the reference.
+
+    Lines, in this order: the reference (from the first run), then one true path per
+    label; a start marker (scatter) at the first run's start. Equal aspect.
+
+    Parameters
+    ----------
+    results : Mapping[str, Result]
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    items = _check_results(results)
+    first = items[0][1]
+    fig, (ax,) = _new_figure()
+    ax.plot(first["x_ref"], first["y_ref"], color=_C_REF, lw=1.2, ls="--", label="reference")
+    for i, (label, res) in enumerate(items):
+        ax.plot(res["x"], res["y"], color=f"C{i}", lw=1.4, label=label)
+    ax.scatter([first["x"][0]], [first["y"][0]], marker="o", s=30, c="w", edgecolors="k",
+               zorder=3, label="start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"True paths  [{_name(first)}]")
+    fig.legend(loc="outside right upper", fontsize="small")
+    return fig
+
+
+def figure_compare_errors(results: Mapping[str, object]) -> Figure:
+    """Position tracking error √(e_D² + e_L²) (m) of several runs against t, overlaid.
+
+    One line per label, in the mapping's order.
+
+    Parameters
+    ----------
+    results : Mapping[str, Result]
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    items = _check_results(results)
+    fig, (ax,) = _new_figure()
+    for i, (label, res) in enumerate(items):
+        ax.plot(res.t, np.hypot(res["e_d"], res["e_l"]), color=f"C{i}", lw=1.2, label=label)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("position error (m)")
+    ax.set_title(f"Position tracking error √(e_D² + e_L²)  [{_name(items[0][1])}]")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+COMPARISON_FIGURES: Mapping[str, Callable[..., Figure]] = MappingProxyType({
+    "compare_commands": figure_compare_commands,
+    "compare_paths": figure_compare_paths,
+    "compare_errors": figure_compare_errors,
+})
+"""File stem -> function ``f(results) -> Figure`` for several runs."""
+
+
+# ---------------------------------------------------------------- files
+
+def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
+    """Write ``fig`` as a PNG to ``path`` atomically.
+
+    The figure is rendered into a temporary file in the same directory, which then
+    replaces ``path`` in one rename: a reader never sees a half-written PNG, and on
+    failure no temporary file is left.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : path
+        Target file; its directory must exist.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=DPI)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def _save_all(builders, arg, out_dir) -> list[Path]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for stem, build in builders.items():
+        fig = build(arg)
+        try:
+            paths.append(save_figure(fig, out / f"{stem}.png"))
+        finally:
+            # A Figure made without pyplot has no window to close; clearing it drops
+            # the artists now instead of at garbage collection.
+            fig.clear()
+    return paths
+
+
+def save_figures(result, out_dir: str | os.PathLike) -> list[Path]:
+    """Write every :data:`FIGURES` entry of ``result`` as ``out_dir/<stem>.png``.
+
+    Each file is written atomically (:func:`save_figure`); ``out_dir`` is created if
+    needed.
+
+    Parameters
+    ----------
+    result : neurotrack.result.Result
+    out_dir : path
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order of :data:`FIGURES`.
+    """
+    return _save_all(FIGURES, result, out_dir)
+
+
+def save_comparison_figures(results: Mapping[str, object],
+                            out_dir: str | os.PathLike) -> list[Path]:
+    """Write ``compare_commands.png``, ``compare_paths.png`` and ``compare_errors.png``.
+
+    Parameters
+    ----------
+    results : Mapping[str, Result]
+        Label -> run of the same scenario.
+    out_dir : path
+        Created if needed; each file is written atomically.
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order of :data:`COMPARISON_FIGURES`.
+    """
+    _check_results(results)
+    return _save_all(COMPARISON_FIGURES, results, out_dir)
