@@ -1208,3 +1208,311 @@ def scenario_to_toml(scenario: Scenario) -> str:
         lines.append(f"\n[{name}]")
         lines.extend(f"{key} = {_toml_value(value)}" for key, value in table.items())
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------
+# Preset text, file validation and the scenario reference
+
+
+def preset_text(name: str) -> str:
+    """The text of a preset file exactly as shipped, comments included.
+
+    Parameters
+    ----------
+    name : str
+        A name from :func:`preset_names`.
+
+    Returns
+    -------
+    str
+        The file's contents, byte for byte (decoded as UTF-8, line endings untouched).
+        Written to a file, it loads as the same scenario as the preset.
+
+    Raises
+    ------
+    ScenarioError
+        If there is no such preset; the message lists the presets.
+    """
+    names = preset_names()
+    if name not in names:
+        raise ScenarioError(f"unknown preset {name!r}; presets: {', '.join(names)}")
+    # Bytes, not read_text: text mode would translate line endings.
+    return _preset_dir().joinpath(f"{name}.toml").read_bytes().decode("utf-8")
+
+
+def validate_file(path: str | os.PathLike) -> Scenario:
+    """Load and validate one scenario file.
+
+    The argument is always a path, never a preset name; otherwise this is
+    :func:`load_scenario` without overrides, with the same errors and warnings.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A TOML scenario file.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        If the file is missing, unreadable or not valid TOML, or does not fit the
+        schema; the message starts with the path and names every offending key.
+
+    Warns
+    -----
+    StabilityWarning
+        If the bioinspired law's bounds b1 and d1 differ.
+    """
+    return load_scenario(Path(path))
+
+
+REFERENCE_DOC_INTRO = """\
+Every key of a scenario file has a dotted name, `section.key`: `robot.mass` is the key
+`mass` in the table `[robot]`. The same dotted names select what `--set` changes on the
+command line, and what the `overrides` mapping of `neurotrack.load_scenario` changes in
+Python:
+
+```bash
+neurotrack run report --set robot.mass=12 --set initial.pose=[-1.0,-1.0,0.0]
+neurotrack run report --set reference.kind=figure8 --set reference.period=40
+neurotrack run report --set sensors.pose_rate=none
+```
+
+- VALUE is read as a TOML value (`12`, `0.01`, `[1.0, 2.0]`, `"text"`, `true`); a bare
+  word is a string, so `--set controller.kind=conventional` needs no quotes.
+- A list or a matrix is set whole; there is no dotted name for one entry.
+- Setting `reference.kind` to another kind drops the other `[reference]` keys of the file,
+  so the new kind starts from its own defaults below; set its keys in the same command.
+- A key whose default is set but that may be unset (its type says `or "none"`) is unset
+  with the string `"none"`. A key whose default is *unset* is unset by leaving it out.
+- The top-level keys `name` and `description` are not settable with `--set`.
+- Overrides are applied before validation, so a bad value gets the same message as in a
+  file, naming the dotted key. `neurotrack validate FILE` checks a file without running
+  it, and `neurotrack show PRESET` prints a preset's commented file.
+
+A key left out takes the default listed here; a whole table left out takes the defaults of
+all its keys. Units are SI and angles are in rad. "number" accepts an integer too
+(`3` for `3.0`); "integer" does not accept `3.0`. NaN and infinities are rejected
+everywhere.
+"""
+
+# Constraints that are checked by validators rather than field metadata, so that the
+# generated reference can list them. The test suite checks that each names a real field.
+_EXTRA_CONSTRAINTS: dict[tuple[type[BaseModel], str], str] = {
+    (EstimatorConfig, "kappa"): "3 + κ > 0",
+    (SharpTurnReference, "turn_angle"): "0 < \\|turn_angle\\| ≤ π",
+    (WaypointsReference, "points"): "consecutive points distinct",
+    (SimConfig, "duration"): f"≥ dt; duration / dt ≤ {MAX_STEPS:,} steps",
+    (SimConfig, "mode"): '`"kinematic"` needs estimator.kind = `"oracle"`',
+    (SensorsConfig, "twist_rate"): "1/(rate·dt) a whole number of steps",
+    (SensorsConfig, "pose_rate"): "1/(rate·dt) a whole number of steps",
+    (SensorsConfig, "twist_latency"): "< the number of steps of the run",
+    (SensorsConfig, "pose_latency"): "< the number of steps of the run",
+    (DisturbanceConfig, "frequency"): '> 0 when kind = `"sinusoid"`',
+    (ControllerConfig, "b1"): "= d1 for the stability argument (else a warning)",
+    (ControllerConfig, "d1"): "= b1 for the stability argument (else a warning)",
+    (Scenario, "name"): "non-empty, no path separators",
+}
+
+_MATRICES: list[tuple[Any, str, str]] = [
+    (Matrix2, "2×2 matrix", "symmetric, positive semi-definite"),
+    (Matrix2PD, "2×2 matrix", "symmetric, positive definite"),
+    (Matrix3, "3×3 matrix", "symmetric, positive semi-definite"),
+    (Matrix3PD, "3×3 matrix", "symmetric, positive definite"),
+]
+
+
+def _matrix_kind(annotation: Any) -> tuple[str, str] | None:
+    for alias, kind, constraint in _MATRICES:
+        if annotation == alias:
+            return kind, constraint
+    return None
+
+
+def _is_optional(annotation: Any) -> bool:
+    return get_origin(annotation) is not Annotated and type(None) in get_args(annotation)
+
+
+def _human_type(annotation: Any, metadata: list[Any]) -> str:
+    """A field's type in words: "number", "list of 3 numbers", "2×2 matrix", ..."""
+    annotation = _strip_none(annotation)
+    matrix = _matrix_kind(annotation)
+    if matrix is not None:
+        return matrix[0]
+    annotation, more = _unwrap(annotation)
+    metadata = metadata + more
+    if _ACCEPTS_NONE_WORD in metadata:
+        members = [a for a in get_args(annotation) if a is not type(None)]
+        return " or ".join(_human_type(m, []) for m in members) + ' or `"none"`'
+    if annotation is bool:
+        return "true or false"
+    if annotation is float:
+        return "number"
+    if annotation is int:
+        return "integer"
+    if annotation is str:
+        return "string"
+    if get_origin(annotation) is Literal:
+        choices = [f"`{_toml_value(a)}`" for a in get_args(annotation)]
+        return choices[0] if len(choices) == 1 else "one of: " + ", ".join(choices)
+    if get_origin(annotation) is list:
+        item, item_meta = _item_type(annotation)
+        item_lo, item_hi = _length_bounds(item_meta)
+        if item is float:
+            things = "numbers"
+        elif get_origin(item) is list and item_lo == item_hi == 2:
+            things = "[x, y] pairs"
+        else:
+            things = "items"
+        lo, hi = _length_bounds(metadata)
+        if lo is not None and lo == hi:
+            return f"list of {lo} {things}"
+        if lo is not None:
+            return f"list of at least {lo} {things}"
+        return f"list of {things}"
+    raise TypeError(f"no plain-words name for the annotation {annotation!r}")
+
+
+def _bounds_text(metadata: list[Any]) -> str:
+    """Numeric bounds from field metadata: "> 0", "≥ 0", "in [0, 1]", "in (0, 1)"."""
+    lo = next(((m.gt, "(") for m in metadata if getattr(m, "gt", None) is not None), None)
+    lo = lo or next(((m.ge, "[") for m in metadata if getattr(m, "ge", None) is not None), None)
+    hi = next(((m.lt, ")") for m in metadata if getattr(m, "lt", None) is not None), None)
+    hi = hi or next(((m.le, "]") for m in metadata if getattr(m, "le", None) is not None), None)
+    if lo and hi:
+        return f"in {lo[1]}{lo[0]:g}, {hi[0]:g}{hi[1]}"
+    if lo:
+        return f"{'>' if lo[1] == '(' else '≥'} {lo[0]:g}"
+    if hi:
+        return f"{'<' if hi[1] == ')' else '≤'} {hi[0]:g}"
+    return ""
+
+
+def _constraints(model: type[BaseModel], key: str, field: FieldInfo) -> str:
+    annotation = _strip_none(field.annotation)
+    parts: list[str] = []
+    matrix = _matrix_kind(annotation)
+    if matrix is not None:
+        parts.append(matrix[1])
+    else:
+        inner, more = _unwrap(annotation)
+        bounds = _bounds_text(list(field.metadata) + more)
+        if bounds:
+            parts.append(bounds)
+        if get_origin(inner) is list:
+            _, item_meta = _item_type(inner)
+            item_bounds = _bounds_text(item_meta)
+            if item_bounds:
+                parts.append(f"each {item_bounds}")
+    extra = _EXTRA_CONSTRAINTS.get((model, key))
+    if extra:
+        parts.append(extra)
+    return "; ".join(parts) or "—"
+
+
+def _default_text(field: FieldInfo) -> str:
+    value = field.default_factory() if field.default_factory is not None else field.default
+    if value is None:
+        return "unset"
+    return f"`{_toml_value(value)}`"
+
+
+def _cell(text: str) -> str:
+    return text.replace("\n", " ").replace("|", "\\|")
+
+
+def _docstring(model: type[BaseModel]) -> str:
+    import inspect
+
+    text = inspect.cleandoc(model.__doc__ or "")
+    # reStructuredText literals to Markdown code.
+    return text.replace("``", "`")
+
+
+def _field_table(model: type[BaseModel], tagged: bool = False) -> list[str]:
+    lines = [
+        "| key | type | default | constraints | description |",
+        "|---|---|---|---|---|",
+    ]
+    for key, field in model.model_fields.items():
+        if isinstance(_strip_none(field.annotation), type) and issubclass(
+            _strip_none(field.annotation), BaseModel
+        ):
+            continue
+        if _submodels(field.annotation):
+            continue
+        default = "required" if tagged and key == "kind" else _default_text(field)
+        if _is_optional(field.annotation) and _ACCEPTS_NONE_WORD not in field.metadata:
+            # The key may be left out (unset) but not set to "none".
+            pass
+        row = [
+            f"`{key}`",
+            _human_type(field.annotation, list(field.metadata)),
+            default,
+            _constraints(model, key, field),
+            field.description or "",
+        ]
+        lines.append("| " + " | ".join(_cell(c) for c in row) + " |")
+    return lines
+
+
+def scenario_reference_markdown() -> str:
+    """A Markdown reference of the scenario file format, generated from the schema.
+
+    One section per table of a scenario file (``[reference]`` with one subsection per
+    kind); per key a row with its type in words, its default, its constraints (read from
+    the field metadata and, for checks made by validators, from a table kept next to
+    them) and its description, which gives the units. ``docs/scenarios.md`` is this text
+    (``python tools/gen_scenario_reference.py`` writes it).
+
+    Returns
+    -------
+    str
+        Markdown text ending in a newline.
+    """
+    out = [
+        "<!-- Generated by tools/gen_scenario_reference.py from the schema in "
+        "src/neurotrack/scenario.py.",
+        "     Do not edit by hand: change the schema, then run "
+        "`python tools/gen_scenario_reference.py`. -->",
+        "",
+        "# Scenario reference",
+        "",
+        REFERENCE_DOC_INTRO.rstrip("\n"),
+        "",
+        "## Top level",
+        "",
+        _docstring(Scenario),
+        "",
+        *_field_table(Scenario),
+    ]
+    for key, field in Scenario.model_fields.items():
+        models = _submodels(field.annotation)
+        if not models:
+            continue
+        out += ["", f"## [{key}]", ""]
+        if len(models) == 1:
+            out += [_docstring(models[0]), "", *_field_table(models[0])]
+            continue
+        default = field.default_factory() if field.default_factory else field.default
+        kinds = ", ".join(f"`{_toml_value(_tag(m))}`" for m in models)
+        out += [
+            f"{field.description[:1].upper()}{field.description[1:]}. The key `kind` "
+            f"chooses one of: {kinds}; each kind has its own keys, listed below, and a "
+            f"`[{key}]` table must give its `kind`. Without a `[{key}]` table the "
+            f"{key} is the default `kind = {_toml_value(_tag(type(default)))}` with its "
+            "defaults.",
+        ]
+        for model in models:
+            out += [
+                "",
+                f"### {key}.kind = {_toml_value(_tag(model))}",
+                "",
+                _docstring(model),
+                "",
+                *_field_table(model, tagged=True),
+            ]
+    return "\n".join(out) + "\n"

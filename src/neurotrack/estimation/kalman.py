@@ -153,7 +153,9 @@ def identity_update(x, p, z, r, angle, gate, x_out, p_out, work):
         x_out[:] = x
         p_out[:, :] = p
         return math.nan, False
-    y = z - x
+    y = chol[0]  # the factor is spent: its first row holds the innovation
+    for i in range(n):
+        y[i] = z[i] - x[i]
     if angle >= 0:
         y[angle] = wrap_angle(y[angle])
     nis = quadratic_form(y, s_inv)

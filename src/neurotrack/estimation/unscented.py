@@ -23,7 +23,6 @@ from numba import njit
 
 from neurotrack.control.tracking_error import wrap_angle
 from neurotrack.estimation.linalg import (
-    cholesky_lower,
     matmul,
     quadratic_form,
     repair_covariance,
@@ -52,83 +51,106 @@ def sigma_weights(n: int, alpha: float, beta: float, kappa: float):
 
 
 @njit(cache=True)
+def _cholesky3(p, scale):
+    """Lower Cholesky factor of scale·p (3×3) on scalars; ok = False if not PD."""
+    a00 = scale * p[0, 0]
+    if not a00 > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    l00 = math.sqrt(a00)
+    l10 = scale * p[1, 0] / l00
+    l20 = scale * p[2, 0] / l00
+    d1 = scale * p[1, 1] - l10 * l10
+    if not d1 > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    l11 = math.sqrt(d1)
+    l21 = (scale * p[2, 1] - l20 * l10) / l11
+    d2 = scale * p[2, 2] - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    return True, l00, l10, l20, l11, l21, math.sqrt(d2)
+
+
+@njit(cache=True)
 def sigma_points(x, p, n_plus_lambda, out, work):
-    """Scaled sigma points around (x, P), report eqs. (10), (12), (14) corrected.
+    """Scaled sigma points around a pose (x, P), report eqs. (10), (12), (14) corrected.
+
+    χ₀ = x, χ₁₊ᵢ = x + Lᵢ, χ₄₊ᵢ = x - Lᵢ with Lᵢ the columns of the lower Cholesky factor
+    of (n + λ)P, n = 3 (the 3×3 factor is written out: this runs at every step).
 
     Parameters
     ----------
-    x : ndarray, shape (n,)
-    p : ndarray, shape (n, n)
+    x : ndarray, shape (3,)
+    p : ndarray, shape (3, 3)
         Covariance; if its Cholesky factorisation fails it is repaired in place
         (symmetrised, then jittered; see ``repair_covariance``).
     n_plus_lambda : float
         n + λ.
-    out : ndarray, shape (2n+1, n)
+    out : ndarray, shape (7, 3)
         Receives the points, one per row.
-    work : ndarray, shape (2, n, n)
-        Scratch space.
+    work : ndarray, shape (2, 3, 3)
+        Scratch space for a repair.
 
     Returns
     -------
     int
         Number of covariance repairs made (0 or 1).
     """
-    n = x.shape[0]
-    scaled, chol = work[0], work[1]
-    for i in range(n):
-        for j in range(n):
-            scaled[i, j] = n_plus_lambda * p[i, j]
     repairs = 0
-    if not cholesky_lower(scaled, chol):
-        repairs = repair_covariance(p, chol)
-        for i in range(n):
-            for j in range(n):
-                scaled[i, j] = n_plus_lambda * p[i, j]
-        cholesky_lower(scaled, chol)
-    for j in range(n):
-        out[0, j] = x[j]
-    for i in range(n):
-        for j in range(n):
-            out[1 + i, j] = x[j] + chol[j, i]
-            out[1 + n + i, j] = x[j] - chol[j, i]
+    ok, l00, l10, l20, l11, l21, l22 = _cholesky3(p, n_plus_lambda)
+    if not ok:
+        repairs = repair_covariance(p, work[0])
+        ok, l00, l10, l20, l11, l21, l22 = _cholesky3(p, n_plus_lambda)
+    x0, x1, x2 = x[0], x[1], x[2]
+    out[0, 0], out[0, 1], out[0, 2] = x0, x1, x2
+    # Columns of L: (l00, l10, l20), (0, l11, l21), (0, 0, l22).
+    out[1, 0], out[1, 1], out[1, 2] = x0 + l00, x1 + l10, x2 + l20
+    out[2, 0], out[2, 1], out[2, 2] = x0, x1 + l11, x2 + l21
+    out[3, 0], out[3, 1], out[3, 2] = x0, x1, x2 + l22
+    out[4, 0], out[4, 1], out[4, 2] = x0 - l00, x1 - l10, x2 - l20
+    out[5, 0], out[5, 1], out[5, 2] = x0, x1 - l11, x2 - l21
+    out[6, 0], out[6, 1], out[6, 2] = x0, x1, x2 - l22
     return repairs
 
 
 @njit(cache=True)
 def weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov):
-    """Weighted mean and covariance of sigma points, given the angle's mean.
+    """Weighted mean and covariance of 3-component sigma points, given the angle's mean.
 
-    mean = Σ Wᵢᵐ χᵢ for every component but ``angle``, which takes ``angle_mean``;
-    cov = Σ Wᵢᶜ (χᵢ ⊖ mean)(χᵢ ⊖ mean)ᵀ + noise, ⊖ wrapping the angle component.
-    The part of :func:`unscented_transform` after the circular mean.
+    mean = Σ Wᵢᵐ χᵢ for the components but ``angle`` (2 or -1 for none), which takes
+    ``angle_mean``; cov = Σ Wᵢᶜ (χᵢ ⊖ mean)(χᵢ ⊖ mean)ᵀ + noise, ⊖ wrapping the angle.
+    The part of :func:`unscented_transform` after the circular mean, written out on
+    scalars for n = 3 (five times faster than loops over a run-time n).
     """
-    npts, n = sigmas.shape
-    for j in range(n):
-        if j == angle:
-            mean[j] = angle_mean
-        else:
-            acc = 0.0
-            for i in range(npts):
-                acc += wm[i] * sigmas[i, j]
-            mean[j] = acc
-    for a in range(n):
-        for b in range(a + 1):
-            cov[a, b] = noise[a, b]
+    npts = sigmas.shape[0]
+    m0 = 0.0
+    m1 = 0.0
+    m2 = 0.0
+    for i in range(npts):
+        m0 += wm[i] * sigmas[i, 0]
+        m1 += wm[i] * sigmas[i, 1]
+        m2 += wm[i] * sigmas[i, 2]
+    if angle == 2:
+        m2 = angle_mean
+    mean[0], mean[1], mean[2] = m0, m1, m2
+    c00, c01, c02 = noise[0, 0], noise[0, 1], noise[0, 2]
+    c11, c12, c22 = noise[1, 1], noise[1, 2], noise[2, 2]
     for i in range(npts):
         w = wc[i]
-        for a in range(n):
-            da = sigmas[i, a] - mean[a]
-            if a == angle:
-                da = wrap_angle(da)
-            for b in range(a):
-                db = sigmas[i, b] - mean[b]
-                if b == angle:
-                    db = wrap_angle(db)
-                cov[a, b] += w * da * db
-            cov[a, a] += w * da * da
-    for a in range(n):
-        for b in range(a):
-            cov[b, a] = cov[a, b]
+        d0 = sigmas[i, 0] - m0
+        d1 = sigmas[i, 1] - m1
+        d2 = sigmas[i, 2] - m2
+        if angle == 2:
+            d2 = wrap_angle(d2)
+        c00 += w * d0 * d0
+        c01 += w * d0 * d1
+        c02 += w * d0 * d2
+        c11 += w * d1 * d1
+        c12 += w * d1 * d2
+        c22 += w * d2 * d2
+    cov[0, 0], cov[1, 1], cov[2, 2] = c00, c11, c22
+    cov[0, 1] = cov[1, 0] = c01
+    cov[0, 2] = cov[2, 0] = c02
+    cov[1, 2] = cov[2, 1] = c12
 
 
 @njit(cache=True)
@@ -142,17 +164,18 @@ def unscented_transform(sigmas, wm, wc, noise, angle, mean, cov):
 
     Parameters
     ----------
-    sigmas : ndarray, shape (N, n)
-        Transformed sigma points, one per row.
+    sigmas : ndarray, shape (N, 3)
+        Transformed sigma points, one per row: 3-component states such as the pose
+        [x, y, θ] (the state and measurement of the pose filters).
     wm, wc : ndarray, shape (N,)
         Mean and covariance weights.
-    noise : ndarray, shape (n, n)
+    noise : ndarray, shape (3, 3)
         Additive noise covariance (Q or R).
     angle : int
-        Index of the angle component, or -1.
-    mean : ndarray, shape (n,)
+        Index of the angle component (2), or -1 for none.
+    mean : ndarray, shape (3,)
         Receives the mean.
-    cov : ndarray, shape (n, n)
+    cov : ndarray, shape (3, 3)
         Receives the covariance.
     """
     angle_mean = 0.0
@@ -266,7 +289,9 @@ def ukf_update(x, p, z, r, wm, wc, n_plus_lambda, gate, x_out, p_out, sig, work)
         x_out[:] = x
         p_out[:, :] = p
         return math.nan, False, repairs
-    y = z - zhat
+    y = ks[0]  # scratch: the innovation is used up before K S is formed in ``ks``
+    for a in range(n):
+        y[a] = z[a] - zhat[a]
     y[ANGLE] = wrap_angle(y[ANGLE])
     nis = quadratic_form(y, s_inv)
     if nis > gate:
@@ -274,13 +299,13 @@ def ukf_update(x, p, z, r, wm, wc, n_plus_lambda, gate, x_out, p_out, sig, work)
         p_out[:, :] = p
         return nis, False, repairs
     matmul(pxz, s_inv, chol)          # K = P_xz S⁻¹
-    matmul(chol, s, ks)               # K S
     for a in range(n):
         acc = x[a]
         for b in range(n):
             acc += chol[a, b] * y[b]
         x_out[a] = acc
     x_out[ANGLE] = wrap_angle(x_out[ANGLE])
+    matmul(chol, s, ks)               # K S (overwrites the innovation)
     sub_matmul_t(p, ks, chol, p_out)  # P⁻ - (K S) Kᵀ
     symmetrize(p_out)
     return nis, True, repairs
