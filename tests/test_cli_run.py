@@ -24,11 +24,22 @@ def _invoke(*args):
     return result
 
 
-def test_run_writes_the_three_files(tmp_path):
+def test_run_writes_the_files_and_figures(tmp_path):
     out = tmp_path / "run"
     _invoke("run", "report", "--out", str(out), "--set", "sim.duration=3.0", "--quiet")
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.toml",
-                                                     "timeseries.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["figures", "metrics.json",
+                                                     "scenario.toml", "timeseries.csv"]
+    from neurotrack.plots import FIGURES
+
+    pngs = sorted(p.name for p in (out / "figures").iterdir())
+    assert pngs == sorted(f"{stem}.png" for stem in FIGURES)
+    assert all((out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+               for name in pngs)
+    bare = tmp_path / "bare"
+    _invoke("run", "report", "--out", str(bare), "--set", "sim.duration=1.0", "--quiet",
+            "--no-plots")
+    assert sorted(p.name for p in bare.iterdir()) == ["metrics.json", "scenario.toml",
+                                                      "timeseries.csv"]
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert tuple(header) == COLUMNS
     expected = simulate(load_scenario("report", overrides={"sim.duration": 3.0}))
@@ -41,7 +52,7 @@ def test_run_writes_the_three_files(tmp_path):
         else:
             assert metrics[name] == pytest.approx(value, rel=0, abs=0)
     # No temporary directories are left beside the output.
-    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bare", "run"]
 
 
 def test_resolved_scenario_reproduces_the_run(tmp_path):
@@ -60,9 +71,11 @@ def test_resolved_scenario_reproduces_the_run(tmp_path):
 
 def test_rerun_replaces_the_output(tmp_path):
     out = tmp_path / "run"
-    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=1.0", "--quiet")
+    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=1.0", "--quiet",
+            "--no-plots")
     (out / "stale.txt").write_text("old")
-    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=2.0", "--quiet")
+    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=2.0", "--quiet",
+            "--no-plots")
     assert not (out / "stale.txt").exists()
     assert load_run(out).t[-1] == pytest.approx(2.0)
 
@@ -94,3 +107,42 @@ def test_console_script_default_scenario(tmp_path):
     assert "position_rmse" in proc.stdout
     m = json.loads((tmp_path / "d" / "metrics.json").read_text())
     assert math.isfinite(m["position_rmse"])
+
+
+def test_plot_redraws_and_animate_writes_a_gif(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "run"
+    _invoke("run", "report", "--out", str(out), "--set", "sim.duration=2.0", "--quiet",
+            "--no-plots")
+    _invoke("plot", str(out))
+    assert len(list((out / "figures").glob("*.png"))) >= 9
+    gif = tmp_path / "run.gif"
+    _invoke("animate", str(out), "--out", str(gif), "--frames", "12")
+    with Image.open(gif) as im:
+        assert im.n_frames == 12
+
+
+def test_show_prints_the_preset_and_validate_accepts_it(tmp_path):
+    from neurotrack.scenario import preset_text
+
+    res = _invoke("show", "faults")
+    assert res.stdout == preset_text("faults")
+    path = tmp_path / "mine.toml"
+    path.write_text(res.stdout)
+    res = _invoke("validate", str(path))
+    assert "valid scenario" in res.stdout
+    assert load_scenario(path) == load_scenario("faults").model_copy(update={"name": "faults"})
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["plot", "nowhere"], "not a run directory"),
+    (["animate", "nowhere", "--out", "x.gif"], "not a run directory"),
+    (["animate", ".", "--out", "x.avi"], ".gif or .mp4"),
+    (["show", "nothing"], "presets:"),
+    (["validate", "missing.toml"], "file not found"),
+])
+def test_surface_commands_reject_bad_input(tmp_path, args, needle):
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2
+    assert needle in res.output and "Traceback" not in res.output

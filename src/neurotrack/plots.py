@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import functools
 import os
-import tempfile
+import secrets
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import MappingProxyType
@@ -40,6 +40,7 @@ from matplotlib.collections import EllipseCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse
+from matplotlib.ticker import MaxNLocator, NullLocator
 
 FIGSIZE = (7.0, 4.0)
 """Size of every figure, inches."""
@@ -51,7 +52,7 @@ ELLIPSE_COUNT = 15
 """Number of 2σ position ellipses drawn by :func:`figure_path`."""
 
 # One colour per signal, the same in every figure.
-_C_REF = "0.35"
+_C_REF = "0.6"
 _C_TRUE = "C0"
 _C_HAT = "C1"
 _C_READING = "0.55"
@@ -126,7 +127,9 @@ def _velocity_kf_label(result) -> str:
 def _twist_figure(result, *, true_col, reading_col, hat_col, cmd_col, symbol, unit, what):
     fig, (ax,) = _new_figure()
     t = result.t
-    ax.plot(t, result[true_col], color=_C_TRUE, lw=1.6, label=f"true {symbol}")
+    # The true signal is drawn wide and pale underneath, so the estimate and the command,
+    # which lie on it once the loop has settled, stay visible.
+    ax.plot(t, result[true_col], color=_C_TRUE, lw=3.5, alpha=0.45, label=f"true {symbol}")
     ax.plot(t, result[reading_col], color=_C_READING, ls="none", marker=".", ms=2.0,
             alpha=0.5, label=f"measured {symbol}")
     ax.plot(t, result[hat_col], color=_C_HAT, lw=1.2,
@@ -262,12 +265,16 @@ def position_ellipses(result, count: int = ELLIPSE_COUNT, *, ax=None) -> Ellipse
 def figure_path(result) -> Figure:
     """Report fig. 6 ("UKF + KF"): the full loop in the plane.
 
-    Lines, in this order: reference path (x_ref, y_ref), true path (x, y), estimated
-    path (x_hat, y_hat); start markers (a scatter) for the reference and the robot; and
-    2σ ellipses of the position estimate at :data:`ELLIPSE_COUNT` evenly spaced times.
+    Two axes, both with equal aspect. Left, the whole run; lines, in this order: reference
+    path (x_ref, y_ref), true path (x, y), estimated path (x_hat, y_hat); start markers
+    (a scatter) for the reference and the robot; and 2σ ellipses of the position
+    estimate at :data:`ELLIPSE_COUNT` evenly spaced times (:func:`position_ellipses`).
+    Right, a zoom on the last row (same lines, its ellipse), because a well-tuned
+    filter's ellipses are centimetres across and vanish at the scale of the path.
+
     The result holds only the diagonal of the pose covariance (P_xx, P_yy; there is no
     P_xy), so the ellipses are **axis-aligned**: full width 2·2·sqrt(P_xx), full height
-    2·2·sqrt(P_yy). Equal aspect.
+    2·2·sqrt(P_yy), drawn to scale.
 
     Parameters
     ----------
@@ -277,26 +284,56 @@ def figure_path(result) -> Figure:
     -------
     matplotlib.figure.Figure
     """
-    fig, (ax,) = _new_figure()
-    ax.plot(result["x_ref"], result["y_ref"], color=_C_REF, lw=1.2, ls="--",
-            label="reference")
-    ax.plot(result["x"], result["y"], color=_C_TRUE, lw=1.6, label="true")
-    ax.plot(result["x_hat"], result["y_hat"], color=_C_HAT, lw=1.0,
-            label=f"estimated ({_estimator_label(result)})")
-    ax.scatter([result["x_ref"][0], result["x"][0]], [result["y_ref"][0], result["y"][0]],
-               marker="o", s=[30, 30], c=[_C_REF, _C_TRUE], zorder=3, edgecolors="k",
-               linewidths=0.5)
-    position_ellipses(result, ELLIPSE_COUNT, ax=ax)
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, zoom = fig.subplots(1, 2, width_ratios=[2.2, 1])
+    est = _estimator_label(result)
+    for a in (ax, zoom):
+        a.grid(True, alpha=0.3)
+        # The reference is wide and pale underneath: the true path lies on it.
+        a.plot(result["x_ref"], result["y_ref"], color=_C_REF, lw=3.0, alpha=0.6,
+               label="reference")
+        a.plot(result["x"], result["y"], color=_C_TRUE, lw=1.4, label="true")
+        a.plot(result["x_hat"], result["y_hat"], color=_C_HAT, lw=1.0, ls="--",
+               label=f"estimated ({est})")
+        a.set_xlabel("x (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (m)")
+    zoom.set_aspect("equal", adjustable="box")
+    ax.scatter([result["x_ref"][0], result["x"][0]], [result["y_ref"][0], result["y"][0]],
+               marker="o", s=30, c=[_C_REF, _C_TRUE], zorder=3, edgecolors="k",
+               linewidths=0.6)
+    position_ellipses(result, ELLIPSE_COUNT, ax=ax)
+
+    # Zoom window: a few ellipse sizes around the last estimate, never smaller than 2 %
+    # of the path's extent (the oracle's ellipses have size 0).
+    last = result.data.shape[0] - 1
+    xs = np.concatenate([result["x_ref"], result["x"], result["x_hat"]])
+    ys = np.concatenate([result["y_ref"], result["y"], result["y_hat"]])
+    extent = max(np.ptp(xs[np.isfinite(xs)]), np.ptp(ys[np.isfinite(ys)]), 1e-9)
+    cx, cy = result["x_hat"][last], result["y_hat"][last]
+    sx, sy = 2.0 * np.sqrt(result["P_xx"][last]), 2.0 * np.sqrt(result["P_yy"][last])
+    half = max(2.5 * max(sx, sy, np.hypot(result["x"][last] - cx, result["y"][last] - cy)),
+               0.02 * extent)
+    zoom.add_collection(EllipseCollection([2 * sx], [2 * sy], [0.0], units="xy",
+                                          offsets=[[cx, cy]], offset_transform=zoom.transData,
+                                          facecolors="none", edgecolors=_C_HAT,
+                                          linewidths=1.2), autolim=False)
+    zoom.scatter([result["x"][last], cx], [result["y"][last], cy], marker="o", s=16,
+                 c=[_C_TRUE, _C_HAT], zorder=3)
+    zoom.set_xlim(cx - half, cx + half)
+    zoom.set_ylim(cy - half, cy + half)
+    zoom.set_title(f"zoom at t = {result.t[last]:.2f} s", fontsize="medium")
+    zoom.tick_params(labelsize="small")
+    zoom.xaxis.set_major_locator(MaxNLocator(3))
+    zoom.yaxis.set_major_locator(MaxNLocator(4))
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{_estimator_label(result)}: reference, true and estimated path  "
-                 f"[{_name(result)}]")
+    zoom.set_ylabel("y (m)", labelpad=1)
+    ax.set_title(f"{est}: reference, true and estimated path  [{_name(result)}]")
     handles, labels = ax.get_legend_handles_labels()
     handles += [Line2D([], [], ls="none", marker="o", mfc="w", mec="k", ms=5),
                 Ellipse((0, 0), 1, 1, fill=False, edgecolor=_C_HAT)]
     labels += ["start", "2σ position (axis-aligned)"]
-    fig.legend(handles, labels, loc="outside right upper", fontsize="small")
+    ax.legend(handles, labels, loc="best", fontsize="small")
     return fig
 
 
@@ -387,6 +424,9 @@ def figure_lyapunov(result) -> Figure:
     both = both[np.isfinite(both)]
     if both.size and np.all(both > 0):
         ax.set_yscale("log")
+        # Minor ticks of a log axis spanning many decades cost more to lay out than
+        # the rest of the figure together; the decade grid is enough to read it.
+        ax.yaxis.set_minor_locator(NullLocator())
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V (dimensionless)")
     ax.set_title(f"Lyapunov functions of the true errors  [{_name(result)}]")
@@ -462,7 +502,8 @@ def figure_compare_paths(results: Mapping[str, object]) -> Figure:
     items = _check_results(results)
     first = items[0][1]
     fig, (ax,) = _new_figure()
-    ax.plot(first["x_ref"], first["y_ref"], color=_C_REF, lw=1.2, ls="--", label="reference")
+    ax.plot(first["x_ref"], first["y_ref"], color=_C_REF, lw=3.0, alpha=0.6,
+            label="reference")
     for i, (label, res) in enumerate(items):
         ax.plot(res["x"], res["y"], color=f"C{i}", lw=1.4, label=label)
     ax.scatter([first["x"][0]], [first["y"][0]], marker="o", s=30, c="w", edgecolors="k",
@@ -509,6 +550,36 @@ COMPARISON_FIGURES: Mapping[str, Callable[..., Figure]] = MappingProxyType({
 
 # ---------------------------------------------------------------- files
 
+def temp_file_beside(path: str | os.PathLike, suffix: str) -> tuple[int, str]:
+    """Create a new, empty, hidden file in the directory of ``path``, for an atomic write.
+
+    Unlike :func:`tempfile.mkstemp` (mode 0600) the file gets the mode of any new file
+    (0666 less the umask), so that it keeps ordinary permissions once renamed to ``path``.
+
+    Parameters
+    ----------
+    path : path
+        The file the temporary one will replace.
+    suffix : str
+        End of the temporary file's name.
+
+    Returns
+    -------
+    fd : int
+        Open descriptor, for writing.
+    name : str
+        Path of the temporary file.
+    """
+    path = Path(path)
+    for _ in range(100):
+        name = path.parent / f".{path.stem}.{secrets.token_hex(6)}{suffix}"
+        try:
+            return os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(name)
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name beside {path}")
+
+
 def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     """Write ``fig`` as a PNG to ``path`` atomically.
 
@@ -527,8 +598,15 @@ def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     Path
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
+    fd, tmp = temp_file_beside(path, ".png.tmp")
+    engine = fig.get_layout_engine()
     try:
+        if engine is not None:
+            # savefig with a layout engine renders the figure twice (a layout pass with
+            # drawing disabled, then the real one); laying out here and saving without an
+            # engine gives the same pixels ~15 % faster.
+            engine.execute(fig)
+            fig.set_layout_engine(None)
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format="png", dpi=DPI)
         os.replace(tmp, path)
@@ -538,6 +616,9 @@ def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
         except FileNotFoundError:
             pass
         raise
+    finally:
+        if engine is not None:
+            fig.set_layout_engine(engine)
     return path
 
 

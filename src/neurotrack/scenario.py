@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import inspect
 import math
 import os
 import tomllib
@@ -1296,14 +1297,14 @@ neurotrack run report --set sensors.pose_rate=none
 A key left out takes the default listed here; a whole table left out takes the defaults of
 all its keys. Units are SI and angles are in rad. "number" accepts an integer too
 (`3` for `3.0`); "integer" does not accept `3.0`. NaN and infinities are rejected
-everywhere.
+everywhere. Where a description says "None", it means the key is unset (left out).
 """
 
 # Constraints that are checked by validators rather than field metadata, so that the
 # generated reference can list them. The test suite checks that each names a real field.
 _EXTRA_CONSTRAINTS: dict[tuple[type[BaseModel], str], str] = {
     (EstimatorConfig, "kappa"): "3 + κ > 0",
-    (SharpTurnReference, "turn_angle"): "0 < \\|turn_angle\\| ≤ π",
+    (SharpTurnReference, "turn_angle"): "0 < |turn_angle| ≤ π",
     (WaypointsReference, "points"): "consecutive points distinct",
     (SimConfig, "duration"): f"≥ dt; duration / dt ≤ {MAX_STEPS:,} steps",
     (SimConfig, "mode"): '`"kinematic"` needs estimator.kind = `"oracle"`',
@@ -1332,21 +1333,19 @@ def _matrix_kind(annotation: Any) -> tuple[str, str] | None:
     return None
 
 
-def _is_optional(annotation: Any) -> bool:
-    return get_origin(annotation) is not Annotated and type(None) in get_args(annotation)
-
-
 def _human_type(annotation: Any, metadata: list[Any]) -> str:
     """A field's type in words: "number", "list of 3 numbers", "2×2 matrix", ..."""
+    if _ACCEPTS_NONE_WORD in metadata:
+        rest = [m for m in metadata if m is not _ACCEPTS_NONE_WORD]
+        return _human_type(annotation, rest) + ' or `"none"`'
     annotation = _strip_none(annotation)
     matrix = _matrix_kind(annotation)
     if matrix is not None:
         return matrix[0]
     annotation, more = _unwrap(annotation)
     metadata = metadata + more
-    if _ACCEPTS_NONE_WORD in metadata:
-        members = [a for a in get_args(annotation) if a is not type(None)]
-        return " or ".join(_human_type(m, []) for m in members) + ' or `"none"`'
+    if _ACCEPTS_NONE_WORD in more:
+        return _human_type(annotation, metadata)
     if annotation is bool:
         return "true or false"
     if annotation is float:
@@ -1425,8 +1424,6 @@ def _cell(text: str) -> str:
 
 
 def _docstring(model: type[BaseModel]) -> str:
-    import inspect
-
     text = inspect.cleandoc(model.__doc__ or "")
     # reStructuredText literals to Markdown code.
     return text.replace("``", "`")
@@ -1438,16 +1435,10 @@ def _field_table(model: type[BaseModel], tagged: bool = False) -> list[str]:
         "|---|---|---|---|---|",
     ]
     for key, field in model.model_fields.items():
-        if isinstance(_strip_none(field.annotation), type) and issubclass(
-            _strip_none(field.annotation), BaseModel
-        ):
-            continue
         if _submodels(field.annotation):
-            continue
+            continue  # a section: it gets its own table
+        # In a [reference] table the kind is what picks the model, so it must be given.
         default = "required" if tagged and key == "kind" else _default_text(field)
-        if _is_optional(field.annotation) and _ACCEPTS_NONE_WORD not in field.metadata:
-            # The key may be left out (unset) but not set to "none".
-            pass
         row = [
             f"`{key}`",
             _human_type(field.annotation, list(field.metadata)),
