@@ -3,8 +3,9 @@
 Run:  python benchmarks/bench_core.py [--steps N]
 
 Prints robot-steps per second of the compiled loop (reference + tracking error +
-kinematic law + torque law + RK4 plant) for both laws and both integrators, each the
-best of several repeats on a warm kernel.  Estimation (KF + UKF) is not in this loop yet.
+kinematic law + torque law + RK4 plant, the two sensors simulated and logged) for both
+laws and both integrators, each the best of several repeats on a warm kernel.  The
+estimator is the oracle: see bench_estimation.py for the loop with KF + UKF.
 """
 
 from __future__ import annotations
@@ -21,16 +22,18 @@ from neurotrack.simulate import N_COLUMNS, kernel_inputs, run_loop
 
 
 def rate(overrides: dict, steps: int, repeats: int = 5) -> float:
-    scenario = load_scenario("report", overrides={**overrides, "sim.duration": steps * 0.01})
-    robot, gains, ref, dist, sim, z0 = kernel_inputs(scenario)
-    log = np.zeros((sim.n_steps + 1, N_COLUMNS))
-    run_loop(robot, gains, ref, dist, sim, z0, log)
+    scenario = load_scenario("report", overrides={**overrides, "sim.duration": steps * 0.01,
+                                                  "estimator.kind": "oracle"})
+    args = kernel_inputs(scenario)
+    n_steps = args[4].n_steps
+    log = np.zeros((n_steps + 1, N_COLUMNS))
+    run_loop(*args, log)
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        run_loop(robot, gains, ref, dist, sim, z0, log)
+        run_loop(*args, log)
         best = min(best, time.perf_counter() - t0)
-    return sim.n_steps / best
+    return n_steps / best
 
 
 def cpu_model() -> str:
@@ -55,7 +58,7 @@ def main() -> None:
         for integrator in ("rk4", "euler"):
             r = rate({"controller.kind": controller, "sim.integrator": integrator}, args.steps)
             print(f"{controller:<14}{integrator:<12}{r:>14.3e}")
-    print("target: >= 2e6 steps/s for the single-robot full loop (rk4)")
+    print("target (issue 'core'): >= 2e6 steps/s for the single-robot loop (rk4)")
 
 
 if __name__ == "__main__":
