@@ -25,7 +25,7 @@ from neurotrack.estimation.pose_model import input_noise_cov, pose_motion
 from neurotrack.model import saturate_torques
 from neurotrack.reference import reference_state
 from neurotrack.sensors import sensor_reading
-from neurotrack.simulate import integrate_step, kernel_inputs
+from neurotrack.simulate import initial_estimate, integrate_step, kernel_inputs
 
 
 def circular_mean(sigmas, wm):
@@ -73,10 +73,11 @@ def filterpy_loop(scenario):
     dt = sim.dt
     kf = KalmanFilter(dim_x=2, dim_z=2, dim_u=2)
     kf.F, kf.H, kf.B, kf.Q, kf.R = np.eye(2), np.eye(2), est.kf_b, est.kf_q, est.kf_r
-    kf.x, kf.P = est.twist0.copy(), est.twist_cov0.copy()
+    pose0, twist0 = initial_estimate(est, draws.initial)
+    kf.x, kf.P = twist0, est.twist_cov0.copy()
     es = scenario.estimator
     ukf = pose_ukf(es.alpha, es.beta, es.kappa, dt)
-    ukf.x, ukf.P, ukf.R = est.pose0.copy(), est.pose_cov0.copy(), est.pose_r
+    ukf.x, ukf.P, ukf.R = pose0, est.pose_cov0.copy(), est.pose_r
     # FilterPy's update uses the points drawn by the last predict; before the first
     # predict there are none, so draw them from the initial estimate.
     ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)

@@ -1,10 +1,20 @@
-"""Numbers that summarise a run: tracking accuracy, start-up jump, effort, settling."""
+"""Numbers that summarise a run: tracking accuracy, start-up jump, effort, settling, and
+the estimators' accuracy and health.
+
+One compiled implementation, :func:`metric_vector`, serves both a single run
+(:meth:`neurotrack.result.Result.metrics`) and every robot of a batch
+(``neurotrack.batch``), so the two cannot disagree.
+"""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from numba import njit
+
+from neurotrack.control.tracking_error import wrap_angle
+from neurotrack.result import COLUMNS
 
 METRIC_UNITS = {
     "position_rmse": "m",
@@ -31,58 +41,160 @@ METRIC_UNITS = {
     "rejected_readings": "count",
     "covariance_repairs": "count",
 }
-"""Every metric of :func:`compute_metrics` with its unit."""
+"""Every metric of :func:`compute_metrics` with its unit, in order."""
+
+METRIC_NAMES = tuple(METRIC_UNITS)
+COUNT_METRICS = ("rejected_readings", "covariance_repairs")
+
+_C = {name: i for i, name in enumerate(COLUMNS)}
+C_T, C_X, C_Y, C_TH, C_V, C_W = (_C[c] for c in ("t", "x", "y", "theta", "v", "omega"))
+C_ED, C_EL, C_ETH = (_C[c] for c in ("e_d", "e_l", "e_theta"))
+C_VC, C_WC, C_TR, C_TL = (_C[c] for c in ("v_cmd", "omega_cmd", "tau_r", "tau_l"))
+C_XH, C_YH, C_THH, C_VH, C_WH = (_C[c] for c in
+                                 ("x_hat", "y_hat", "theta_hat", "v_hat", "omega_hat"))
+C_ZX, C_ZY, C_ZTH, C_ZV, C_ZW = (_C[c] for c in ("z_x", "z_y", "z_theta", "z_v", "z_omega"))
+C_NEES, C_NIS, C_REJ, C_REP = (_C[c] for c in ("nees", "nis", "rejected", "repairs"))
+N_METRICS = len(METRIC_NAMES)
 
 
-def _max_jump(cmd: np.ndarray, initial: float) -> float:
-    return float(np.max(np.abs(np.diff(cmd, prepend=initial))))
+@njit(cache=True)
+def _mean_square(sum_sq, count):
+    return math.sqrt(sum_sq / count) if count > 0 else math.nan
 
 
-def _rms(values: np.ndarray) -> float | None:
-    """Root mean square over the finite entries; None when there are none."""
-    values = values[np.isfinite(values)]
-    return float(math.sqrt(np.mean(values ** 2))) if values.size else None
+@njit(cache=True)
+def metric_vector(log, dt, v0, w0, settling_tolerance, out):
+    """Every metric of a run, in the order of :data:`METRIC_NAMES`; NaN where undefined.
 
+    - ``position_rmse``, ``heading_rmse``: root mean square over all rows of the true
+      position error √(e_D² + e_L²) and of e_θ; ``final_position_error``,
+      ``max_position_error``.
+    - ``velocity_jump`` = max_k |v_cmd[k] - v_cmd[k-1]| with v_cmd[-1] = v0 (the robot's
+      initial v); ``angular_velocity_jump`` the same for ω with w0.
+    - ``peak_v_cmd``, ``peak_omega_cmd``: max |command|; ``peak_torque``: max over both
+      wheels of |τ|; ``control_effort`` = ∫ τ_R² + τ_L² dt, the sum over the steps applied
+      (the torque is held over each step, the last row's is never applied); both NaN in
+      the kinematic mode, whose torques are NaN.
+    - ``settling_time``: the first time after which the position error stays at or below
+      ``settling_tolerance``; NaN if it never does.
+    - Estimation: RMS over all rows of the estimate's error against the truth (position
+      √(Δx² + Δy²), heading wrapped, v, ω); RMS over the readings that arrived of their
+      error against the truth at arrival; mean NEES over the rows where it is defined,
+      mean NIS over the pose readings processed; totals of rejected readings and of
+      covariance repairs.
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _nanmean(values: np.ndarray) -> float | None:
-    values = values[np.isfinite(values)]
-    return float(np.mean(values)) if values.size else None
-
-
-def estimation_metrics(result) -> dict[str, float | None]:
-    """Estimation accuracy and filter health of a run.
-
-    RMS over all steps of the estimate's error against the truth (position error
-    √(Δx² + Δy²), heading, v, ω), and over the readings that arrived of the reading's
-    error against the truth at its arrival (what a controller fed the raw readings
-    would see); ``nees_mean`` and ``nis_mean`` (mean NEES of the pose over all steps,
-    mean NIS over the pose readings processed; None with the oracle);
-    ``rejected_readings`` (χ² gate) and ``covariance_repairs`` (totals).
+    Parameters
+    ----------
+    log : ndarray, shape (T, len(COLUMNS))
+        A run's record (``Result.data``).
+    dt : float
+        Step, s.
+    v0, w0 : float
+        The robot's initial twist, m/s, rad/s.
+    settling_tolerance : float
+        m.
+    out : ndarray, shape (N_METRICS,)
+        Receives the metrics.
     """
-    x, y, th = result["x"], result["y"], result["theta"]
-    v, w = result["v"], result["omega"]
-    return {
-        "pose_estimate_rmse": _rms(np.hypot(x - result["x_hat"], y - result["y_hat"])),
-        "pose_measurement_rmse": _rms(np.hypot(x - result["z_x"], y - result["z_y"])),
-        "heading_estimate_rmse": _rms(_wrap(th - result["theta_hat"])),
-        "heading_measurement_rmse": _rms(_wrap(th - result["z_theta"])),
-        "velocity_estimate_rmse": _rms(v - result["v_hat"]),
-        "velocity_measurement_rmse": _rms(v - result["z_v"]),
-        "angular_velocity_estimate_rmse": _rms(w - result["omega_hat"]),
-        "angular_velocity_measurement_rmse": _rms(w - result["z_omega"]),
-        "nees_mean": _nanmean(result["nees"]),
-        "nis_mean": _nanmean(result["nis"]),
-        "rejected_readings": int(np.sum(result["rejected"])),
-        "covariance_repairs": int(np.sum(result["repairs"])),
-    }
+    n = log.shape[0]
+    sum_pos = 0.0
+    sum_th = 0.0
+    max_pos = 0.0
+    jump_v = 0.0
+    jump_w = 0.0
+    peak_v = 0.0
+    peak_w = 0.0
+    peak_tau = 0.0
+    effort = 0.0
+    last_above = -1
+    acc = np.zeros(8)
+    cnt = np.zeros(8)
+    nees_sum = 0.0
+    nees_n = 0
+    nis_sum = 0.0
+    nis_n = 0
+    rejected = 0.0
+    repairs = 0.0
+    prev_v, prev_w = v0, w0
+    torque_nan = False
+    for k in range(n):
+        row = log[k]
+        x, y, th, v, w = row[C_X], row[C_Y], row[C_TH], row[C_V], row[C_W]
+        pos = math.hypot(row[C_ED], row[C_EL])
+        sum_pos += pos * pos
+        sum_th += row[C_ETH] * row[C_ETH]
+        max_pos = max(max_pos, pos)
+        if pos > settling_tolerance:
+            last_above = k
+        jump_v = max(jump_v, abs(row[C_VC] - prev_v))
+        jump_w = max(jump_w, abs(row[C_WC] - prev_w))
+        prev_v, prev_w = row[C_VC], row[C_WC]
+        peak_v = max(peak_v, abs(row[C_VC]))
+        peak_w = max(peak_w, abs(row[C_WC]))
+        tr, tl = row[C_TR], row[C_TL]
+        if math.isnan(tr) or math.isnan(tl):
+            torque_nan = True
+        else:
+            peak_tau = max(peak_tau, abs(tr), abs(tl))
+            if k < n - 1:
+                effort += (tr * tr + tl * tl) * dt
+        errors = (math.hypot(x - row[C_XH], y - row[C_YH]),
+                  math.hypot(x - row[C_ZX], y - row[C_ZY]),
+                  wrap_angle(th - row[C_THH]), wrap_angle(th - row[C_ZTH]),
+                  v - row[C_VH], v - row[C_ZV], w - row[C_WH], w - row[C_ZW])
+        for j in range(8):
+            e = errors[j]
+            if math.isfinite(e):
+                acc[j] += e * e
+                cnt[j] += 1.0
+        if math.isfinite(row[C_NEES]):
+            nees_sum += row[C_NEES]
+            nees_n += 1
+        if math.isfinite(row[C_NIS]):
+            nis_sum += row[C_NIS]
+            nis_n += 1
+        rejected += row[C_REJ]
+        repairs += row[C_REP]
+    out[0] = math.sqrt(sum_pos / n)
+    out[1] = math.sqrt(sum_th / n)
+    out[2] = math.hypot(log[n - 1, C_ED], log[n - 1, C_EL])
+    out[3] = max_pos
+    out[4] = jump_v
+    out[5] = jump_w
+    out[6] = peak_v
+    out[7] = peak_w
+    out[8] = math.nan if torque_nan else peak_tau
+    out[9] = math.nan if torque_nan else effort
+    if last_above < 0:
+        out[10] = 0.0
+    elif last_above == n - 1:
+        out[10] = math.nan
+    else:
+        out[10] = log[last_above + 1, C_T]
+    for j in range(8):
+        out[11 + j] = _mean_square(acc[j], cnt[j])
+    out[19] = nees_sum / nees_n if nees_n > 0 else math.nan
+    out[20] = nis_sum / nis_n if nis_n > 0 else math.nan
+    out[21] = rejected
+    out[22] = repairs
 
 
-def compute_metrics(result) -> dict[str, float | None]:
-    """Summary metrics of a run.
+def metrics_dict(values: np.ndarray) -> dict[str, float | int | None]:
+    """A metric vector as a dict: NaN becomes ``None``, counts become ``int``."""
+    out: dict[str, float | int | None] = {}
+    for name, value in zip(METRIC_NAMES, values):
+        value = float(value)
+        if math.isnan(value):
+            out[name] = None
+        elif name in COUNT_METRICS:
+            out[name] = int(value)
+        else:
+            out[name] = value
+    return out
+
+
+def compute_metrics(result) -> dict[str, float | int | None]:
+    """Summary metrics of a run, named as :data:`METRIC_NAMES` (see :func:`metric_vector`).
 
     Parameters
     ----------
@@ -91,49 +203,12 @@ def compute_metrics(result) -> dict[str, float | None]:
     Returns
     -------
     dict
-        ``position_rmse`` and ``heading_rmse`` (root mean square over all rows of
-        √(e_D² + e_L²) and e_θ), ``final_position_error``, ``max_position_error``;
-        ``velocity_jump`` = max_k |v_cmd[k] - v_cmd[k-1]| with v_cmd[-1] the robot's
-        initial v, ``angular_velocity_jump`` the same for ω; ``peak_v_cmd``,
-        ``peak_omega_cmd`` (max |command|); ``peak_torque`` (max over both wheels of
-        |τ|) and ``control_effort`` = ∫ τ_R² + τ_L² dt (the torques are held over each
-        step, so the integral is the sum over the steps applied), both ``None`` in the
-        kinematic mode; ``settling_time``: the first time after which the position error
-        stays at or below ``metrics.settling_tolerance`` (``None`` if it never does).
-        Then the estimation metrics of :func:`estimation_metrics`.  Units in
-        :data:`METRIC_UNITS`.
+        Metric name to value; ``None`` where a metric is undefined (torques of the
+        kinematic mode, a run that never settles, NEES with the oracle, no readings).
     """
     scenario = result.scenario
-    pos_err = np.hypot(result["e_d"], result["e_l"])
-    e_th = result["e_theta"]
-    t = result.t
     v0, w0 = scenario.initial.twist
-    tau = np.stack([result["tau_r"], result["tau_l"]], axis=1)
-    kinematic = bool(np.all(np.isnan(tau)))
-    if kinematic:
-        peak_torque = effort = None
-    else:
-        peak_torque = float(np.max(np.abs(tau)))
-        effort = float(np.sum(tau[:-1] ** 2) * scenario.sim.dt)
-    above = np.nonzero(pos_err > scenario.metrics.settling_tolerance)[0]
-    if above.size == 0:
-        settling = 0.0
-    elif above[-1] == pos_err.size - 1:
-        settling = None
-    else:
-        settling = float(t[above[-1] + 1])
-    out = {
-        "position_rmse": float(math.sqrt(np.mean(pos_err ** 2))),
-        "heading_rmse": float(math.sqrt(np.mean(e_th ** 2))),
-        "final_position_error": float(pos_err[-1]),
-        "max_position_error": float(np.max(pos_err)),
-        "velocity_jump": _max_jump(result["v_cmd"], float(v0)),
-        "angular_velocity_jump": _max_jump(result["omega_cmd"], float(w0)),
-        "peak_v_cmd": float(np.max(np.abs(result["v_cmd"]))),
-        "peak_omega_cmd": float(np.max(np.abs(result["omega_cmd"]))),
-        "peak_torque": peak_torque,
-        "control_effort": effort,
-        "settling_time": settling,
-    }
-    out.update(estimation_metrics(result))
-    return out
+    out = np.empty(N_METRICS)
+    metric_vector(np.ascontiguousarray(result.data), float(scenario.sim.dt), float(v0),
+                  float(w0), float(scenario.metrics.settling_tolerance), out)
+    return metrics_dict(out)

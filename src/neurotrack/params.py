@@ -139,8 +139,11 @@ class Reference(NamedTuple):
     ----------
     kind : int
         One of the ``neurotrack.reference`` curve codes.
-    p : tuple of 8 float
+    p0 … p7 : float
         Shape parameters; their meaning per kind is documented in ``neurotrack.reference``.
+        Scalars rather than an array (reading an array field inside the compiled loop costs
+        a reference-count round trip) or a tuple (numba's parallel loops cannot take a
+        record holding a tuple).
     knots : ndarray, shape (K,)
         Knot times of a waypoint spline, s (empty for the analytic curves).
     coef : ndarray, shape (4, K-1, 2)
@@ -149,7 +152,14 @@ class Reference(NamedTuple):
     """
 
     kind: int
-    p: tuple
+    p0: float
+    p1: float
+    p2: float
+    p3: float
+    p4: float
+    p5: float
+    p6: float
+    p7: float
     knots: np.ndarray
     coef: np.ndarray
 
@@ -204,13 +214,16 @@ class Estimator(NamedTuple):
     gate_twist, gate_pose : float
         χ² thresholds on the NIS; ``inf`` disables gating.
     pose0 : ndarray, shape (3,)
-        Initial pose estimate.
+        Initial pose estimate before its random error (see ``initial_std``).
     pose_cov0 : ndarray, shape (3, 3)
         Its covariance.
     twist0 : ndarray, shape (2,)
-        Initial twist estimate.
+        Initial twist estimate before its random error.
     twist_cov0 : ndarray, shape (2, 2)
         Its covariance.
+    initial_std : ndarray, shape (5,)
+        Standard deviations of the random error added to [pose0, twist0] at the start
+        (0 where the estimate was given explicitly, or with the noise off).
     """
 
     kind: int
@@ -230,3 +243,4 @@ class Estimator(NamedTuple):
     pose_cov0: np.ndarray
     twist0: np.ndarray
     twist_cov0: np.ndarray
+    initial_std: np.ndarray

@@ -15,7 +15,7 @@ Zero-speed rule: where v_d < ``SPEED_EPS`` the reference is at rest: v_d = ω_d 
 past its last knot: the final tangent).  (36) is undefined there, and a robot asked to
 hold a point has no angular rate to follow.
 
-Parameter vector ``p`` (length 8) per kind:
+Shape parameters ``p0 … p7`` of :class:`neurotrack.params.Reference` per kind:
 
 ======== ===================================================================
 circle   [c_x, c_y, radius, speed, start_angle]: counter-clockwise
@@ -159,17 +159,18 @@ def path_derivatives(ref, t):
     tuple of 9 float
         (x, y, ẋ, ẏ, ẍ, ÿ, x⃛, y⃛, fallback_heading) in m, m/s, m/s², m/s³ and rad.
     """
+    p = (ref.p0, ref.p1, ref.p2, ref.p3, ref.p4, ref.p5, ref.p6, ref.p7)
     if ref.kind == CIRCLE:
-        return _circle(ref.p, t)
+        return _circle(p, t)
     if ref.kind == FIGURE8:
-        return _figure8(ref.p, t)
+        return _figure8(p, t)
     if ref.kind == LINE:
-        return _line(ref.p, t)
+        return _line(p, t)
     if ref.kind == SINUSOID:
-        return _sinusoid(ref.p, t)
+        return _sinusoid(p, t)
     if ref.kind == SHARP_TURN:
-        return _sharp_turn(ref.p, t)
-    return _spline(ref.knots, ref.coef, ref.p[0], t)
+        return _sharp_turn(p, t)
+    return _spline(ref.knots, ref.coef, ref.p0, t)
 
 
 @njit(cache=True)
@@ -234,8 +235,6 @@ def sample_reference(ref: Reference, times: np.ndarray) -> np.ndarray:
 
 
 def _pad(values) -> tuple:
-    # A tuple, not an array: reading an array field of the record inside the compiled
-    # loop would cost a reference-count round trip at every evaluation.
     return tuple(float(v) for v in values) + (0.0,) * (8 - len(values))
 
 
@@ -250,7 +249,7 @@ def _waypoint_spline(points, speed: float) -> Reference:
     end_vel = speed * chords[-1] / lengths[-1]
     spline = CubicSpline(knots, pts, bc_type=((1, start_vel), (1, end_vel)))
     final_heading = math.atan2(end_vel[1], end_vel[0])
-    return Reference(WAYPOINTS, _pad([final_heading]), knots, np.ascontiguousarray(spline.c))
+    return Reference(WAYPOINTS, *_pad([final_heading]), knots, np.ascontiguousarray(spline.c))
 
 
 def reference_from_config(cfg) -> Reference:
@@ -283,4 +282,4 @@ def reference_from_config(cfg) -> Reference:
         return _waypoint_spline(cfg.points, cfg.speed)
     else:
         raise ValueError(f"unknown reference kind {kind!r}; allowed: {', '.join(KIND_CODES)}")
-    return Reference(KIND_CODES[kind], _pad(p), _EMPTY_KNOTS, _EMPTY_COEF)
+    return Reference(KIND_CODES[kind], *_pad(p), _EMPTY_KNOTS, _EMPTY_COEF)

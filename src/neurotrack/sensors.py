@@ -89,13 +89,30 @@ def _generator(seed: int, source: int, part: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(source, part)))
 
 
-def draw_noise(seed: int, n_rows: int) -> NoiseDraws:
-    """Draw every random number of a run from the scenario's one seed.
+def noise_generators(seed: int) -> tuple:
+    """The run's random generators, one per noise source, from the scenario's one seed.
+
+    Returns
+    -------
+    tuple of numpy.random.Generator
+        (process, twist noise, pose noise, twist faults, pose faults, initial estimate),
+        seeded by ``SeedSequence(seed, spawn_key=(source, part))``.
+    """
+    return (_generator(seed, PROCESS, 0), _generator(seed, TWIST, 0), _generator(seed, POSE, 0),
+            _generator(seed, TWIST, 1), _generator(seed, POSE, 1), _generator(seed, INITIAL, 0))
+
+
+@njit(cache=True)
+def draw_noise(generators, n_rows):
+    """Draw every random number of a run, inside compiled code.
+
+    numba's ``Generator`` methods give the same numbers as NumPy's, so a batch of robots
+    drawing here in parallel gets, robot by robot, exactly the draws of a single run.
 
     Parameters
     ----------
-    seed : int
-        ``sim.seed``.
+    generators : tuple of numpy.random.Generator
+        From :func:`noise_generators`.
     n_rows : int
         Number of steps + 1.
 
@@ -105,12 +122,12 @@ def draw_noise(seed: int, n_rows: int) -> NoiseDraws:
         Each block is a prefix-stable stream: a longer run starts with the same draws.
     """
     return NoiseDraws(
-        process=_generator(seed, PROCESS, 0).standard_normal((n_rows, 2)),
-        twist=_generator(seed, TWIST, 0).standard_normal((n_rows, 2)),
-        pose=_generator(seed, POSE, 0).standard_normal((n_rows, 3)),
-        twist_faults=_generator(seed, TWIST, 1).random((n_rows, 4)),
-        pose_faults=_generator(seed, POSE, 1).random((n_rows, 5)),
-        initial=_generator(seed, INITIAL, 0).standard_normal(5),
+        generators[0].standard_normal((n_rows, 2)),
+        generators[1].standard_normal((n_rows, 2)),
+        generators[2].standard_normal((n_rows, 3)),
+        generators[3].random((n_rows, 4)),
+        generators[4].random((n_rows, 5)),
+        generators[5].standard_normal(5),
     )
 
 

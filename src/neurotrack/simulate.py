@@ -57,7 +57,7 @@ from neurotrack.params import (
 )
 from neurotrack.reference import reference_from_config, reference_state
 from neurotrack.result import COLUMNS, Result
-from neurotrack.sensors import NoiseDraws, SensorParams, draw_noise, sensor_reading
+from neurotrack.sensors import SensorParams, draw_noise, noise_generators, sensor_reading
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 # Column indices as module constants: numba freezes them into the compiled loop.
@@ -180,6 +180,32 @@ def _arrival(params, k, hist, col, normal, faults, out):
 
 
 @njit(cache=True)
+def initial_estimate(est, normal):
+    """The filters' initial estimates: the configured ones plus their random error.
+
+    Parameters
+    ----------
+    est : Estimator
+    normal : ndarray, shape (5,)
+        Standard normal draws of the run's initial-estimate stream.
+
+    Returns
+    -------
+    tuple of ndarray
+        (pose, shape (3,), θ wrapped; twist, shape (2,)).
+    """
+    pose = est.pose0.copy()
+    twist = est.twist0.copy()
+    std = est.initial_std
+    for i in range(3):
+        pose[i] += std[i] * normal[i]
+    pose[2] = wrap_angle(pose[2])
+    for i in range(2):
+        twist[i] += std[3 + i] * normal[3 + i]
+    return pose, twist
+
+
+@njit(cache=True)
 def pose_nees(x, y, theta, mean, cov):
     """Normalised estimation error squared eᵀ P⁻¹ e of a pose estimate (θ error wrapped).
 
@@ -251,9 +277,8 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
     pose_q_floor, pose_r, pose_q_input = est.pose_q, est.pose_r, est.pose_q_input
     draw_twist, draw_twist_f = draws.twist, draws.twist_faults
     draw_pose, draw_pose_f, draw_process = draws.pose, draws.pose_faults, draws.process
-    pose_hat = est.pose0.copy()
+    pose_hat, twist_hat = initial_estimate(est, draws.initial)
     pose_cov = est.pose_cov0.copy()
-    twist_hat = est.twist0.copy()
     twist_cov = est.twist_cov0.copy()
     pose_new = np.empty(3)
     pose_cov_new = np.empty((3, 3))
@@ -468,12 +493,13 @@ def _sensor(std, rate, dropout, out_p, out_size, latency, dt, angle, enabled) ->
                         float(out_p) if enabled else 0.0, float(out_size), int(latency), angle)
 
 
-def estimator_inputs(scenario, robot: Robot, draws: NoiseDraws):
+def estimator_inputs(scenario, robot: Robot):
     """The filters' and sensors' records for a scenario.
 
     An initial estimate left unset is the true initial state plus an error drawn from
-    the initial covariance (its own random stream; none when ``noise.enabled`` is false),
-    so that the filter's initial covariance tells the truth about its initial error.
+    the initial covariance (its own random stream, applied by :func:`initial_estimate`;
+    none when ``noise.enabled`` is false), so that the filter's initial covariance tells
+    the truth about its initial error.
 
     Defaults: a matrix left unset is derived from the sensor and noise settings —
     KF R = diag(v_std², ω_std²), Q = diag((accel_std·dt)², (angular_accel_std·dt)²);
@@ -506,23 +532,24 @@ def estimator_inputs(scenario, robot: Robot, draws: NoiseDraws):
     gate_twist = math.inf if p is None else float(chi2.ppf(p, 2))
     gate_pose = math.inf if p is None else float(chi2.ppf(p, 3))
     on = bool(nz.enabled)
+    initial_std = np.zeros(5)
     if es.initial_pose is not None:
         pose0 = np.array(es.initial_pose, dtype=float)
     else:
         pose0 = np.array(scenario.initial.pose, dtype=float)
         if on:
-            pose0 += np.asarray(es.initial_pose_std, dtype=float) * draws.initial[:3]
+            initial_std[:3] = es.initial_pose_std
     pose0[2] = wrap_angle(float(pose0[2]))
     if es.initial_twist is not None:
         twist0 = np.array(es.initial_twist, dtype=float)
     else:
         twist0 = np.array(scenario.initial.twist, dtype=float)
         if on:
-            twist0 += np.asarray(es.initial_twist_std, dtype=float) * draws.initial[3:]
+            initial_std[3:] = es.initial_twist_std
     est = Estimator(_ESTIMATOR_CODES[es.kind], _VELOCITY_FILTER_CODES[es.velocity_filter],
                     wm, wc, float(npl), kf_b, kf_q, kf_r, pose_q, pose_r, pose_q_input, gate_twist,
                     gate_pose, pose0, _diag(es.initial_pose_std), twist0,
-                    _diag(es.initial_twist_std))
+                    _diag(es.initial_twist_std), initial_std)
     twist = _sensor([sn.v_std, sn.omega_std], sn.twist_rate, sn.twist_dropout,
                     sn.twist_outlier_probability, sn.twist_outlier_size, sn.twist_latency, dt,
                     -1, on)
@@ -533,12 +560,15 @@ def estimator_inputs(scenario, robot: Robot, draws: NoiseDraws):
     return est, twist, pose, accel
 
 
-def kernel_inputs(scenario):
+def kernel_inputs(scenario, draw: bool = True):
     """Translate a validated scenario into the compiled loop's arguments.
 
     Parameters
     ----------
     scenario : neurotrack.scenario.Scenario
+    draw : bool
+        Draw the run's random numbers from ``sim.seed`` (a batch draws its own per robot
+        inside the compiled loop; the slot is then ``None``).
 
     Returns
     -------
@@ -556,8 +586,8 @@ def kernel_inputs(scenario):
                        float(ds.start), float(ds.frequency))
     sim = Sim(float(sm.dt), int(scenario.n_steps), _MODE_CODES[sm.mode],
               _INTEGRATOR_CODES[sm.integrator], _ESTIMATOR_CODES[scenario.estimator.kind])
-    draws = draw_noise(int(sm.seed), sim.n_steps + 1)
-    est, twist, pose, accel = estimator_inputs(scenario, robot, draws)
+    draws = draw_noise(noise_generators(int(sm.seed)), sim.n_steps + 1) if draw else None
+    est, twist, pose, accel = estimator_inputs(scenario, robot)
     pose0, twist0 = scenario.initial.pose, scenario.initial.twist
     z0 = (float(pose0[0]), float(pose0[1]), float(wrap_angle(float(pose0[2]))),
           float(twist0[0]), float(twist0[1]), 0.0)

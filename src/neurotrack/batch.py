@@ -1,0 +1,187 @@
+"""Many robots in one compiled call: Monte Carlo over noise realisations.
+
+Every robot of a batch runs the single-robot loop (:func:`neurotrack.simulate.run_loop`)
+with its own seed: inside a ``prange`` over robots, each robot draws its noise from its own
+generators (:func:`neurotrack.sensors.draw_noise`, the same streams as a single run), runs
+the loop into a private log and keeps only its metrics (:func:`neurotrack.metrics.
+metric_vector`) and, on request, a decimated position error and NEES.  So run i of a batch
+equals ``simulate`` with ``sim.seed = seeds[i]`` bit for bit, whatever N, the thread count
+or the machine, and memory is O(N) plus one log per thread.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+from numba.typed import List
+
+from neurotrack.metrics import C_ED, C_EL, C_NEES, METRIC_NAMES, N_METRICS, metric_vector
+from neurotrack.sensors import draw_noise, noise_generators
+from neurotrack.simulate import N_COLUMNS, kernel_inputs, run_loop
+
+__all__ = ["BatchResult", "METRIC_NAMES", "simulate_batch"]
+
+CHUNK = 4096
+"""Robots per compiled call (bounds the memory held by their random generators)."""
+
+
+@njit(cache=True, parallel=True)
+def run_batch(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std,
+              generators, z0, v0, w0, settling_tolerance, keep_every, metrics, diverged,
+              position_error, nees):
+    """Run one robot per entry of ``generators`` in parallel; keep metrics only.
+
+    Parameters
+    ----------
+    robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0
+        As for :func:`neurotrack.simulate.run_loop` (shared by every robot).
+    generators : numba.typed.List of tuple
+        Per robot, the generators of :func:`neurotrack.sensors.noise_generators`.
+    v0, w0, settling_tolerance : float
+        For :func:`neurotrack.metrics.metric_vector`.
+    keep_every : int
+        Keep every k-th row of the position error and NEES (0: none).
+    metrics : ndarray, shape (N, N_METRICS)
+        Receives each robot's metrics (NaN rows for a diverged robot).
+    diverged : ndarray of bool, shape (N,)
+        Receives whether a robot's state became non-finite.
+    position_error, nees : ndarray, shape (N, K)
+        Receive the kept rows (K = 0 when ``keep_every`` is 0).
+    """
+    n_rows = sim.n_steps + 1
+    for i in prange(len(generators)):
+        draws = draw_noise(generators[i], n_rows)
+        log = np.empty((n_rows, N_COLUMNS))
+        rows = run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor,
+                        accel_std, draws, z0, log)
+        if rows < n_rows:
+            diverged[i] = True
+            metrics[i, :] = np.nan
+            position_error[i, :] = np.nan
+            nees[i, :] = np.nan
+            continue
+        diverged[i] = False
+        metric_vector(log, sim.dt, v0, w0, settling_tolerance, metrics[i])
+        for j in range(position_error.shape[1]):
+            r = j * keep_every
+            position_error[i, j] = np.hypot(log[r, C_ED], log[r, C_EL])
+            nees[i, j] = log[r, C_NEES]
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """The runs of a batch: one row per robot.
+
+    Attributes
+    ----------
+    scenario : neurotrack.scenario.Scenario
+        The shared scenario (its ``sim.seed`` is not used: see ``seeds``).
+    seeds : ndarray of int64, shape (N,)
+        Each run's seed.
+    metrics : ndarray, shape (N, len(METRIC_NAMES))
+        Each run's metrics; NaN where ``Result.metrics()`` gives None, and for a run
+        that diverged.
+    diverged : ndarray of bool, shape (N,)
+    t : ndarray, shape (K,) or None
+        Times of the kept rows, s.
+    position_error : ndarray, shape (N, K) or None
+        True position error √(e_D² + e_L²) at the kept rows, m.
+    nees : ndarray, shape (N, K) or None
+        Pose NEES at the kept rows (NaN with the oracle).
+    """
+
+    scenario: object
+    seeds: np.ndarray
+    metrics: np.ndarray
+    diverged: np.ndarray
+    t: np.ndarray | None = None
+    position_error: np.ndarray | None = None
+    nees: np.ndarray | None = None
+
+    @property
+    def metric_names(self) -> tuple[str, ...]:
+        """Column labels of :attr:`metrics`."""
+        return METRIC_NAMES
+
+    def to_pandas(self):
+        """One row per run: ``seed``, ``diverged``, then every metric (needs pandas)."""
+        import pandas as pd
+
+        frame = pd.DataFrame(self.metrics, columns=list(METRIC_NAMES))
+        frame.insert(0, "diverged", self.diverged)
+        frame.insert(0, "seed", self.seeds)
+        return frame
+
+
+def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | None = None,
+                   keep_every: int | None = None, threads: int | None = None) -> BatchResult:
+    """Run a scenario for many seeds in one compiled, parallel call.
+
+    Parameters
+    ----------
+    scenario : neurotrack.scenario.Scenario
+    seeds : sequence of int, optional
+        Each run's seed (≥ 0).
+    n_runs : int, optional
+        Without ``seeds``: run seeds ``sim.seed``, ``sim.seed + 1``, … ``sim.seed + n_runs - 1``.
+    keep_every : int, optional
+        Also keep every k-th row of each run's position error and NEES.
+    threads : int, optional
+        numba threads for the loop over robots (default: numba's, all cores).
+
+    Returns
+    -------
+    BatchResult
+        Run i equals ``simulate`` of the scenario with ``sim.seed = seeds[i]``: the
+        same metrics bit for bit.
+
+    Raises
+    ------
+    ValueError
+        Neither or both of ``seeds`` and ``n_runs``; a negative seed; ``n_runs`` or
+        ``keep_every`` < 1.
+    """
+    if (seeds is None) == (n_runs is None):
+        raise ValueError("give either seeds or n_runs")
+    if seeds is None:
+        if n_runs < 1:
+            raise ValueError(f"n_runs must be >= 1 (got {n_runs})")
+        seeds = int(scenario.sim.seed) + np.arange(n_runs, dtype=np.int64)
+    seeds = np.asarray(seeds, dtype=np.int64)
+    if seeds.ndim != 1 or seeds.size == 0 or (seeds < 0).any():
+        raise ValueError("seeds must be a non-empty list of integers >= 0")
+    if keep_every is not None and keep_every < 1:
+        raise ValueError(f"keep_every must be >= 1 (got {keep_every})")
+    robot, gains, ref, dist, sim, est, tw, po, accel, _, z0 = kernel_inputs(
+        scenario, draw=False)
+    n = seeds.size
+    k = int(keep_every or 0)
+    n_kept = (sim.n_steps // k + 1) if k else 0
+    metrics = np.empty((n, N_METRICS))
+    diverged = np.zeros(n, dtype=np.bool_)
+    position_error = np.empty((n, n_kept))
+    nees = np.empty((n, n_kept))
+    v0, w0 = scenario.initial.twist
+    shared = (robot, gains, ref, dist, sim, est, tw, po, accel)
+    tail = (z0, float(v0), float(w0), float(scenario.metrics.settling_tolerance), k)
+    from numba import get_num_threads, set_num_threads
+
+    previous = get_num_threads()
+    if threads is not None:
+        set_num_threads(int(threads))
+    try:
+        # The generators are made a chunk at a time: 6 Python objects per robot would
+        # otherwise dominate the memory of a large batch.
+        for lo in range(0, n, CHUNK):
+            hi = min(n, lo + CHUNK)
+            generators = List([noise_generators(int(s)) for s in seeds[lo:hi]])
+            run_batch(*shared, generators, *tail, metrics[lo:hi], diverged[lo:hi],
+                      position_error[lo:hi], nees[lo:hi])
+    finally:
+        set_num_threads(previous)
+    t = np.arange(n_kept) * k * sim.dt if k else None
+    return BatchResult(scenario, seeds, metrics, diverged, t,
+                       position_error if k else None, nees if k else None)

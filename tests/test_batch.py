@@ -1,0 +1,90 @@
+"""Batches: every run equals the single run of its seed, bit for bit, for any N and thread
+count; decimated series; argument checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from neurotrack import load_scenario, simulate
+from neurotrack.batch import METRIC_NAMES, simulate_batch
+
+
+def _single(scenario, seed):
+    s = scenario.model_copy(update={"sim": scenario.sim.model_copy(update={"seed": seed})})
+    return simulate(s)
+
+
+def _vector(metrics):
+    return np.array([np.nan if metrics[k] is None else metrics[k] for k in METRIC_NAMES])
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("report", overrides={"sim.duration": 3.0,
+                                              "sensors.pose_dropout": 0.2,
+                                              "estimator.gate_probability": 0.99})
+
+
+@pytest.mark.parametrize("n_runs,threads", [(1, 1), (5, 1), (5, 2), (17, 2)])
+def test_batch_runs_equal_single_runs(scenario, n_runs, threads):
+    batch = simulate_batch(scenario, n_runs=n_runs, threads=threads)
+    assert batch.seeds.tolist() == list(range(n_runs))
+    assert not batch.diverged.any()
+    for i in sorted({0, n_runs // 2, n_runs - 1}):
+        single = _vector(_single(scenario, i).metrics())
+        assert np.array_equal(batch.metrics[i], single, equal_nan=True)
+
+
+def test_results_do_not_depend_on_batch_size_or_threads(scenario):
+    seeds = [11, 3, 7, 3, 250]
+    a = simulate_batch(scenario, seeds=seeds, threads=1)
+    b = simulate_batch(scenario, seeds=seeds, threads=2)
+    c = simulate_batch(scenario, seeds=[7])
+    assert a.metrics.tobytes() == b.metrics.tobytes()
+    assert np.array_equal(a.metrics[2], c.metrics[0], equal_nan=True)
+    assert np.array_equal(a.metrics[1], a.metrics[3], equal_nan=True)  # same seed twice
+    assert not np.array_equal(a.metrics[0], a.metrics[1])
+
+
+def test_chunks_join_seamlessly(scenario, monkeypatch):
+    import neurotrack.batch as batch_module
+
+    whole = simulate_batch(scenario, n_runs=7)
+    monkeypatch.setattr(batch_module, "CHUNK", 3)
+    chunked = simulate_batch(scenario, n_runs=7)
+    assert whole.metrics.tobytes() == chunked.metrics.tobytes()
+
+
+def test_kept_series_are_the_single_runs_rows(scenario):
+    batch = simulate_batch(scenario, seeds=[4, 9], keep_every=25)
+    assert batch.position_error.shape == (2, 13) and batch.t.shape == (13,)
+    np.testing.assert_allclose(batch.t, np.arange(13) * 0.25)
+    for i, seed in enumerate((4, 9)):
+        r = _single(scenario, seed)
+        np.testing.assert_array_equal(batch.position_error[i],
+                                      np.hypot(r["e_d"], r["e_l"])[::25])
+        np.testing.assert_array_equal(batch.nees[i], r["nees"][::25])
+
+
+def test_table_has_a_row_per_run(scenario):
+    frame = simulate_batch(scenario, n_runs=3).to_pandas()
+    assert list(frame.columns[:2]) == ["seed", "diverged"]
+    assert list(frame.columns[2:]) == list(METRIC_NAMES)
+    assert frame["seed"].tolist() == [0, 1, 2]
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"seeds": [1], "n_runs": 1}, {"n_runs": 0},
+                                    {"seeds": [-1]}, {"seeds": []},
+                                    {"n_runs": 2, "keep_every": 0}])
+def test_bad_arguments(scenario, kwargs):
+    with pytest.raises(ValueError):
+        simulate_batch(scenario, **kwargs)
+
+
+def test_a_diverging_run_is_flagged_not_fatal():
+    s = load_scenario("report", overrides={"sim.duration": 3.0, "controller.c4": 500.0,
+                                           "controller.c5": 500.0, "estimator.kind": "oracle"})
+    batch = simulate_batch(s, n_runs=2)
+    assert batch.diverged.all()
+    assert np.isnan(batch.metrics).all()
