@@ -674,3 +674,271 @@ def save_comparison_figures(results: Mapping[str, object],
     """
     _check_results(results)
     return _save_all(COMPARISON_FIGURES, results, out_dir)
+
+
+# ---------------------------------------------------------------- Monte Carlo and sweeps
+
+def _mc_title(mc) -> str:
+    n = int(mc.seeds.size)
+    return f"{n} run{'s' if n != 1 else ''}  [{_name(mc)}]"
+
+
+def figure_mc_histograms(mc) -> Figure:
+    """Histograms over the runs of a Monte Carlo, one axes per metric of
+    :data:`neurotrack.sweep.HISTOGRAM_METRICS` (2 × 2: position RMSE, pose-estimate RMSE,
+    velocity jump, peak torque).
+
+    Each axes: the histogram of the metric's finite values and a dashed line at their
+    median; an axes whose metric has no finite value (the torques of the kinematic mode,
+    or all runs diverged) holds a note instead.
+
+    Parameters
+    ----------
+    mc : neurotrack.sweep.MonteCarloResult
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from neurotrack.metrics import METRIC_UNITS
+    from neurotrack.sweep import HISTOGRAM_METRICS
+
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2).ravel()
+    for ax, name in zip(axes, HISTOGRAM_METRICS):
+        ax.grid(True, alpha=0.3)
+        values = mc.metric(name)
+        values = values[np.isfinite(values)]
+        ax.set_xlabel(f"{name} ({METRIC_UNITS[name]})", fontsize="small")
+        ax.tick_params(labelsize="small")
+        if values.size == 0:
+            ax.text(0.5, 0.5, "no finite values", transform=ax.transAxes, ha="center",
+                    va="center", color="0.3")
+            ax.set_yticks([])
+            continue
+        bins = int(np.clip(np.sqrt(values.size), 5, 50))
+        ax.hist(values, bins=bins, color=_C_TRUE, alpha=0.75,
+                range=None if np.ptp(values) > 0 else (values[0] - 0.5, values[0] + 0.5))
+        median = float(np.median(values))
+        ax.axvline(median, color="0.2", lw=1.0, ls="--", label=f"median {median:.3g}")
+        ax.legend(loc="best", fontsize="x-small")
+    axes[0].set_ylabel("runs", fontsize="small")
+    axes[2].set_ylabel("runs", fontsize="small")
+    fig.suptitle(f"Monte Carlo metrics, {_mc_title(mc)}", fontsize="medium")
+    return fig
+
+
+def figure_mc_error_band(mc) -> Figure:
+    """Spread of the position tracking error √(e_D² + e_L²) (m) over the runs, against t.
+
+    Artists: the 5-95 % band (the axes' one ``PolyCollection``, from ``fill_between``)
+    and the median line, of :meth:`neurotrack.sweep.MonteCarloResult.error_band` at the
+    kept rows.
+
+    Parameters
+    ----------
+    mc : neurotrack.sweep.MonteCarloResult
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    p5, p50, p95 = mc.error_band()
+    fig, (ax,) = _new_figure()
+    ax.fill_between(mc.t, p5, p95, color=_C_TRUE, alpha=0.25, lw=0, label="5–95 % of runs")
+    ax.plot(mc.t, p50, color=_C_TRUE, lw=1.4, label="median")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("position error (m)")
+    ax.set_title(f"Position tracking error over the runs, {_mc_title(mc)}")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def figure_mc_nees(mc) -> Figure:
+    """Average pose NEES over the runs against t, with the 95 % χ² band of a consistent
+    filter (:func:`neurotrack.sweep.nees_band`: n · NEES ~ χ²(3n) for n runs) and the
+    expected value 3.
+
+    Lines, in this order: the average NEES, the band's lower and upper edges (dashed),
+    the expected value (dotted); the title gives the share of kept rows inside the band.
+    With the oracle estimator (no NEES) the axes hold only a note.
+
+    Parameters
+    ----------
+    mc : neurotrack.sweep.MonteCarloResult
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    mean, lo, hi, count = mc.nees_band()
+    fig, (ax,) = _new_figure()
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("average NEES (dimensionless)")
+    if not np.any(count > 0):
+        ax.text(0.5, 0.5, "no NEES: the estimator is the oracle, or every run diverged",
+                transform=ax.transAxes, ha="center", va="center", color="0.3")
+        ax.set_title(f"Pose NEES, {_mc_title(mc)}")
+        return fig
+    ok = count > 0
+    inside = float(np.mean((mean[ok] >= lo[ok]) & (mean[ok] <= hi[ok])))
+    ax.plot(mc.t, mean, color=_C_HAT, lw=1.3, label="average NEES over the runs")
+    ax.plot(mc.t, lo, color="0.35", lw=1.0, ls="--", label="95 % χ² band (3n dof) / n")
+    ax.plot(mc.t, hi, color="0.35", lw=1.0, ls="--")
+    ax.axhline(3.0, color="0.2", lw=0.8, ls=":", label="expected value 3")
+    finite = mean[np.isfinite(mean)]
+    if finite.size and np.all(finite > 0) and finite.max() > 30 * max(hi[ok].max(), 3.0):
+        ax.set_yscale("log")
+        ax.yaxis.set_minor_locator(NullLocator())
+    ax.set_title(f"Pose NEES, {100 * inside:.0f} % of times inside the band, {_mc_title(mc)}")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+MONTECARLO_FIGURES: Mapping[str, Callable[..., Figure]] = MappingProxyType({
+    "mc_histograms": figure_mc_histograms,
+    "mc_error_band": figure_mc_error_band,
+    "mc_nees": figure_mc_nees,
+})
+"""File stem -> function ``f(mc) -> Figure`` for a :class:`neurotrack.sweep.MonteCarloResult`."""
+
+
+def save_montecarlo_figures(mc, out_dir: str | os.PathLike) -> list[Path]:
+    """Write every :data:`MONTECARLO_FIGURES` entry as ``out_dir/<stem>.png`` (atomically).
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order of :data:`MONTECARLO_FIGURES`.
+    """
+    return _save_all(MONTECARLO_FIGURES, mc, out_dir)
+
+
+def _axis_positions(values) -> tuple[np.ndarray, list[str], bool]:
+    """Positions, tick labels and whether the axis is numeric, for a grid key's values."""
+    from neurotrack.sweep import value_text
+
+    labels = [value_text(v) for v in values]
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    if numeric:
+        return np.asarray(values, dtype=float), labels, True
+    return np.arange(len(values), dtype=float), labels, False
+
+
+def figure_sweep_heatmap(sweep, metric: str = "position_rmse") -> Figure:
+    """Mean of a metric over the runs of each cell of a two-key grid, as a heat map.
+
+    Rows are the first grid key's values (bottom to top), columns the second's, in grid
+    order and evenly spaced whatever the values; each cell is annotated with its mean.
+    Cells without a finite value are left blank. Artists: one ``AxesImage`` and a
+    colour bar with the metric's unit.
+
+    Parameters
+    ----------
+    sweep : neurotrack.sweep.SweepResult
+        Of a grid with exactly two keys.
+    metric : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        For a grid of another number of keys.
+    """
+    from neurotrack.metrics import METRIC_UNITS
+    from neurotrack.sweep import value_text
+
+    keys = list(sweep.grid)
+    if len(keys) != 2:
+        raise ValueError(f"a heat map needs a grid of two keys, got {len(keys)}")
+    mean = sweep.cell_statistic(metric, "mean")
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    image = ax.imshow(np.ma.masked_invalid(mean), origin="lower", aspect="auto",
+                      cmap="viridis", interpolation="nearest")
+    finite = mean[np.isfinite(mean)]
+    mid = (finite.min() + finite.max()) / 2 if finite.size else 0.0
+    for (i, j), value in np.ndenumerate(mean):
+        if np.isfinite(value):
+            ax.text(j, i, f"{value:.3g}", ha="center", va="center", fontsize="small",
+                    color="k" if value > mid else "w")
+    ax.set_xticks(range(mean.shape[1]), [value_text(v) for v in sweep.grid[keys[1]]])
+    ax.set_yticks(range(mean.shape[0]), [value_text(v) for v in sweep.grid[keys[0]]])
+    ax.set_xlabel(keys[1])
+    ax.set_ylabel(keys[0])
+    bar = fig.colorbar(image, ax=ax)
+    bar.set_label(f"mean {metric} ({METRIC_UNITS[metric]})")
+    runs = sweep.seeds.shape[1]
+    ax.set_title(f"Sweep: mean {metric} over {runs} runs per cell  [{_name(sweep)}]")
+    return fig
+
+
+def figure_sweep_line(sweep, metric: str = "position_rmse") -> Figure:
+    """Mean of a metric over the runs of each cell of a one-key grid, with ±1 standard
+    deviation (ddof = 1) as error bars, against the key's values.
+
+    A numeric key is drawn at its values (log axis when they are positive and span a
+    factor of 20 or more); any other key at evenly spaced positions labelled with its
+    values. Artists: one errorbar container.
+
+    Parameters
+    ----------
+    sweep : neurotrack.sweep.SweepResult
+        Of a grid with exactly one key.
+    metric : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        For a grid of another number of keys.
+    """
+    from neurotrack.metrics import METRIC_UNITS
+
+    keys = list(sweep.grid)
+    if len(keys) != 1:
+        raise ValueError(f"a line plot needs a grid of one key, got {len(keys)}")
+    x, labels, numeric = _axis_positions(sweep.grid[keys[0]])
+    mean = sweep.cell_statistic(metric, "mean")
+    std = np.nan_to_num(sweep.cell_statistic(metric, "std"), nan=0.0)
+    fig, (ax,) = _new_figure()
+    ax.errorbar(x, mean, yerr=std, color=_C_TRUE, marker="o", ms=4, lw=1.2, capsize=3,
+                label="mean ± 1 std over the runs")
+    if numeric and np.all(x > 0) and x.max() >= 20 * x.min():
+        ax.set_xscale("log")
+    if not numeric:
+        ax.set_xticks(x, labels)
+    ax.set_xlabel(keys[0])
+    ax.set_ylabel(f"{metric} ({METRIC_UNITS[metric]})")
+    runs = sweep.seeds.shape[1]
+    ax.set_title(f"Sweep: {metric} over {runs} runs per cell  [{_name(sweep)}]")
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def save_sweep_figures(sweep, out_dir: str | os.PathLike,
+                       metric: str = "position_rmse") -> list[Path]:
+    """Write ``out_dir/sweep_<metric>.png``: the heat map of a two-key grid
+    (:func:`figure_sweep_heatmap`) or the line plot of a one-key grid
+    (:func:`figure_sweep_line`); nothing for a grid of more keys.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    builders = {1: figure_sweep_line, 2: figure_sweep_heatmap}
+    build = builders.get(len(sweep.grid))
+    if build is None:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        return []
+    return _save_all({f"sweep_{metric}": functools.partial(build, metric=metric)}, sweep,
+                     out_dir)

@@ -1047,6 +1047,24 @@ def _length_bounds(metadata: list[Any]) -> tuple[int | None, int | None]:
     return lo, hi
 
 
+def _list_words(annotation: Any, metadata: list[Any]) -> str:
+    """Plain words for a list annotation: "list of 3 numbers", "list of [x, y] pairs"."""
+    item, item_meta = _item_type(annotation)
+    item_lo, item_hi = _length_bounds(item_meta)
+    if item is float:
+        things = "numbers"
+    elif get_origin(item) is list and item_lo == item_hi == 2:
+        things = "[x, y] pairs"
+    else:
+        things = "items"
+    lo, hi = _length_bounds(metadata)
+    if lo is not None and lo == hi:
+        return f"list of {lo} {things}"
+    if lo is not None:
+        return f"list of at least {lo} {things}"
+    return f"list of {things}"
+
+
 def _expected(annotation: Any, metadata: list[Any]) -> str:
     """Plain-words description of what a value of this annotation looks like."""
     annotation, more = _unwrap(annotation)
@@ -1066,20 +1084,7 @@ def _expected(annotation: Any, metadata: list[Any]) -> str:
         choices = [_fmt(a) for a in get_args(annotation)]
         return choices[0] if len(choices) == 1 else "one of " + ", ".join(choices)
     if get_origin(annotation) is list:
-        item, item_meta = _item_type(annotation)
-        item_lo, item_hi = _length_bounds(item_meta)
-        if item is float:
-            things = "numbers"
-        elif get_origin(item) is list and item_lo == item_hi == 2:
-            things = "[x, y] pairs"
-        else:
-            things = "items"
-        lo, hi = _length_bounds(metadata)
-        if lo is not None and lo == hi:
-            return f"a list of {lo} {things}"
-        if lo is not None:
-            return f"a list of at least {lo} {things}"
-        return f"a list of {things}"
+        return "a " + _list_words(annotation, metadata)
     members = [a for a in get_args(annotation) if a is not type(None)]
     if members and len(members) < len(get_args(annotation)):
         return " or ".join(_expected(m, metadata) for m in members) + ", or leave the key out"
@@ -1358,20 +1363,7 @@ def _human_type(annotation: Any, metadata: list[Any]) -> str:
         choices = [f"`{_toml_value(a)}`" for a in get_args(annotation)]
         return choices[0] if len(choices) == 1 else "one of: " + ", ".join(choices)
     if get_origin(annotation) is list:
-        item, item_meta = _item_type(annotation)
-        item_lo, item_hi = _length_bounds(item_meta)
-        if item is float:
-            things = "numbers"
-        elif get_origin(item) is list and item_lo == item_hi == 2:
-            things = "[x, y] pairs"
-        else:
-            things = "items"
-        lo, hi = _length_bounds(metadata)
-        if lo is not None and lo == hi:
-            return f"list of {lo} {things}"
-        if lo is not None:
-            return f"list of at least {lo} {things}"
-        return f"list of {things}"
+        return _list_words(annotation, metadata)
     raise TypeError(f"no plain-words name for the annotation {annotation!r}")
 
 
