@@ -1,13 +1,18 @@
 """The ``neurotrack`` command line: parsing, progress and files; no math.
 
-Exit codes: 0 success, 1 the simulation failed (diverged) or its results could not be
-written, 2 the command line or the scenario is invalid (nothing is written then).
+Exit codes: 0 success; 1 the simulation failed (diverged), its results could not be
+written, or a cluster's workers failed; 2 the command line or the scenario is invalid
+(nothing is written then); 130 / 143 a sweep interrupted by Ctrl-C / SIGTERM (its
+finished cells are kept; run the same command again to resume).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
+import threading
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -300,6 +305,240 @@ def list_presets() -> None:
     except ScenarioError as exc:
         raise _fail(str(exc), 2) from None
     Console().print(table)
+
+
+# ---------------------------------------------------------------- Monte Carlo and sweeps
+
+
+class _Interrupted(BaseException):
+    """SIGTERM, raised in the main thread like Ctrl-C."""
+
+
+@contextlib.contextmanager
+def _interruptible():
+    """Turn SIGTERM into an exception, so that a terminated Monte Carlo or sweep removes
+    its temporary files and stops its worker processes like an interrupted one."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise _Interrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+Workers = Annotated[Optional[int], typer.Option(
+    "--workers", min=1, help="Local worker processes. The default, 1, runs in this "
+                             "process, with numba's threads on every core. Results do "
+                             "not depend on it.")]
+Chunk = Annotated[int, typer.Option(
+    "--chunk", min=1, help="Largest number of robots per task. Results do not depend "
+                           "on it.")]
+
+
+def _wide_console() -> Console:
+    # Piped or redirected, a table of many columns need not fit 80 characters.
+    console = Console()
+    return console if console.is_terminal else Console(width=160)
+
+
+def _check_metric(metric: str) -> None:
+    from neurotrack.sweep import METRICS
+
+    if metric not in METRICS:
+        raise _fail(f"--metric {metric}: unknown metric; metrics: {', '.join(METRICS)}", 2)
+
+
+@app.command()
+def montecarlo(
+    scenario: ScenarioArg = "report",
+    runs: Annotated[int, typer.Option(
+        "--runs", min=1, help="Number of runs, with seeds sim.seed, sim.seed + 1, ...")] = 100,
+    workers: Workers = None,
+    chunk: Chunk = 256,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="Output directory (default: out/<scenario name>-montecarlo).")] = None,
+    seed: Seed = None,
+    sets: Sets = None,
+    no_plots: NoPlots = False,
+    quiet: Quiet = False,
+    as_json: AsJson = False,
+) -> None:
+    """Run one scenario over many seeds; write runs.csv, summary.json, bands.csv, figures/.
+
+    Run i has seed sim.seed + i: the metrics of `neurotrack run --seed` with that seed.
+    """
+    try:
+        loaded = _load(scenario, sets or [], seed)
+    except ScenarioError as exc:
+        raise _fail(str(exc), 2) from None
+    out_dir = out if out is not None else Path("out") / f"{loaded.name}-montecarlo"
+
+    from neurotrack.sweep import SweepError, WorkerError, run_montecarlo, write_montecarlo
+
+    try:
+        with _interruptible(), _progress(not (quiet or as_json)) as progress:
+            task = progress.add_task(f"simulating {runs} runs (a first run compiles the "
+                                     "batch kernel, ~20 s)", total=runs + 1)
+            mc = run_montecarlo(loaded, runs, workers=workers, chunk=chunk,
+                                on_progress=lambda n: progress.advance(task, n))
+            progress.update(task, description="writing results"
+                            + ("" if no_plots else " and figures"))
+            _write(write_montecarlo, mc, out_dir, figures=not no_plots)
+            progress.advance(task)
+    except SweepError as exc:
+        raise _fail(str(exc), 2) from None
+    except WorkerError as exc:
+        raise _fail(str(exc), 1) from None
+    except (_Interrupted, KeyboardInterrupt) as exc:
+        code = 143 if isinstance(exc, _Interrupted) else 130
+        raise _fail(f"interrupted; nothing was written to {out_dir}", code) from None
+
+    summary = mc.summary()
+    diverged = summary["diverged"]
+    if diverged:
+        typer.echo(f"warning: {diverged} of {runs} runs diverged; their metrics are empty in "
+                   "runs.csv and left out of the statistics", err=True)
+    if as_json:
+        metrics = {name: {k: _json_safe(v) for k, v in stats.items()}
+                   for name, stats in summary["metrics"].items()}
+        typer.echo(json.dumps({**summary, "metrics": metrics}))
+    elif not quiet:
+        table = Table(title=f"{loaded.name}: {runs} runs, seeds {int(mc.seeds[0])}–"
+                            f"{int(mc.seeds[-1])}")
+        for column in ("metric", "mean", "std", "p5", "p50", "p95", "unit"):
+            table.add_column(column, justify="left" if column in ("metric", "unit")
+                             else "right")
+        for name, stats in summary["metrics"].items():
+            table.add_row(Text(name), *(Text(_format_value(_json_safe(stats[s])))
+                                        for s in ("mean", "std", "p5", "p50", "p95")),
+                          Text(stats["unit"]))
+        _wide_console().print(table)
+        typer.echo(f"results written to {out_dir}", err=True)
+
+
+@app.command()
+def sweep(
+    scenario: ScenarioArg = "report",
+    grids: Annotated[Optional[list[str]], typer.Option(
+        "--grid", metavar="KEY=V1,V2,...",
+        help="One axis of the grid, e.g. --grid controller.c1=1,3,10 (repeatable; each "
+             "value is TOML, as for --set). The cells are every combination.")] = None,
+    runs_per_cell: Annotated[int, typer.Option(
+        "--runs-per-cell", min=1,
+        help="Runs per cell. Every cell runs the same seeds sim.seed, sim.seed + 1, ... "
+             "(common random numbers).")] = 32,
+    workers: Workers = None,
+    chunk: Chunk = 256,
+    cluster: Annotated[Optional[str], typer.Option(
+        "--cluster", metavar="ADDRESS",
+        help="Run the tasks on the Dask cluster whose scheduler is at ADDRESS, e.g. "
+             "tcp://10.0.0.5:8786 (pip install 'neurotrack\\[cluster]'; the workers need "
+             "neurotrack installed too).")] = None,
+    connect_timeout: Annotated[float, typer.Option(
+        "--connect-timeout", min=0.1, help="Seconds to wait for the --cluster "
+                                           "scheduler.")] = 10.0,
+    metric: Annotated[str, typer.Option(
+        "--metric", help="Metric of the figure and the printed table.")] = "position_rmse",
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="Output directory (default: out/<scenario name>-sweep). Run again "
+                      "with the same --out, a sweep skips the cells already finished.")
+    ] = None,
+    seed: Seed = None,
+    sets: Sets = None,
+    no_plots: NoPlots = False,
+    quiet: Quiet = False,
+) -> None:
+    """Run a scenario over a grid of settings; write cells/, runs.csv, summary.csv, figures/.
+
+    Each cell is written as soon as it is finished; a rerun resumes where it stopped.
+    """
+    from neurotrack.sweep import (
+        SweepError,
+        WorkerError,
+        parse_grid,
+        plan_sweep,
+        run_sweep,
+        value_text,
+    )
+
+    _check_metric(metric)
+    try:
+        grid = parse_grid(grids or [])
+        overrides = parse_set(sets or [])
+        if seed is not None:
+            overrides["sim.seed"] = seed
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", StabilityWarning)
+            plan = plan_sweep(scenario, grid, runs_per_cell, overrides)
+    except ScenarioError as exc:
+        raise _fail(str(exc), 2) from None
+    for message in dict.fromkeys(str(w.message) for w in caught
+                                 if issubclass(w.category, StabilityWarning)):
+        typer.echo(f"warning: {message}", err=True)
+    out_dir = out if out is not None else Path("out") / f"{plan.cells[0].scenario.name}-sweep"
+    n_cells = len(plan.cells)
+    finished = [0]
+
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(_interruptible())
+        progress = stack.enter_context(_progress(not quiet))
+        task = progress.add_task("preparing", total=None)
+
+        def on_start(todo: int, skipped: int, where: str) -> None:
+            finished[0] = skipped
+            progress.update(task, total=todo * runs_per_cell + 1,
+                            description=f"{todo} of {n_cells} cells to run {where}"
+                            + (f" ({skipped} already done)" if skipped else ""))
+
+        def on_cell(cell) -> None:
+            finished[0] += 1
+
+        try:
+            outcome = run_sweep(plan, out_dir, workers=workers, chunk=chunk, cluster=cluster,
+                                connect_timeout=connect_timeout, metric=metric,
+                                figures=not no_plots, on_start=on_start, on_cell=on_cell,
+                                on_progress=lambda n: progress.advance(task, n))
+        except SweepError as exc:
+            raise _fail(str(exc), 2) from None
+        except WorkerError as exc:
+            raise _fail(str(exc), 1) from None
+        except OSError as exc:
+            raise _fail(f"cannot write the results to {out_dir}: {exc.strerror or exc}",
+                        1) from None
+        except (_Interrupted, KeyboardInterrupt) as exc:
+            code = 143 if isinstance(exc, _Interrupted) else 130
+            raise _fail(f"interrupted: {finished[0]} of {n_cells} cells are finished and "
+                        f"kept in {out_dir / 'cells'}; run the same command again to "
+                        "finish the sweep", code) from None
+        progress.advance(task)
+
+    if not quiet:
+        result = outcome.result
+        mean = result.cell_statistic(metric, "mean").reshape(-1)
+        std = result.cell_statistic(metric, "std").reshape(-1)
+        p50 = result.cell_statistic(metric, "p50").reshape(-1)
+        from neurotrack.metrics import METRIC_UNITS
+
+        table = Table(title=f"{plan.cells[0].scenario.name}: {metric} "
+                            f"({METRIC_UNITS[metric]}), {runs_per_cell} runs per cell")
+        table.add_column("cell")
+        for key in plan.keys:
+            table.add_column(key, justify="right")
+        for column in ("mean", "std", "p50"):
+            table.add_column(column, justify="right")
+        for i, cell in enumerate(plan.cells):
+            table.add_row(Text(cell.id), *(Text(value_text(v)) for v in cell.values.values()),
+                          *(Text(_format_value(_json_safe(float(a[i])))) for a in (mean, std,
+                                                                                     p50)))
+        _wide_console().print(table)
+        typer.echo(f"{outcome.computed} cells run, {outcome.skipped} already done "
+                   f"({outcome.where}); results written to {out_dir}", err=True)
 
 
 def main() -> None:

@@ -22,7 +22,10 @@ lyapunov                   V1 (52) and V2 (59)
 
 :data:`FIGURES` maps each stem to its function and :func:`save_figures` writes them all;
 :func:`save_comparison_figures` writes ``compare_commands``, ``compare_paths`` and
-``compare_errors`` for several runs of one scenario.
+``compare_errors`` for several runs of one scenario. For many runs
+(:mod:`neurotrack.sweep`), :func:`save_montecarlo_figures` writes ``mc_histograms``,
+``mc_error_band`` and ``mc_nees``, and :func:`save_sweep_figures` ``sweep_<metric>`` (a
+heat map of a two-key grid, a line plot of a one-key grid).
 """
 
 from __future__ import annotations
@@ -706,7 +709,7 @@ def figure_mc_histograms(mc) -> Figure:
     fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, 2).ravel()
-    for ax, name in zip(axes, HISTOGRAM_METRICS):
+    for ax, name in zip(axes, HISTOGRAM_METRICS, strict=True):
         ax.grid(True, alpha=0.3)
         values = mc.metric(name)
         values = values[np.isfinite(values)]
@@ -723,8 +726,7 @@ def figure_mc_histograms(mc) -> Figure:
         median = float(np.median(values))
         ax.axvline(median, color="0.2", lw=1.0, ls="--", label=f"median {median:.3g}")
         ax.legend(loc="best", fontsize="x-small")
-    axes[0].set_ylabel("runs", fontsize="small")
-    axes[2].set_ylabel("runs", fontsize="small")
+    fig.supylabel("runs", fontsize="small")
     fig.suptitle(f"Monte Carlo metrics, {_mc_title(mc)}", fontsize="medium")
     return fig
 
@@ -865,7 +867,7 @@ def figure_sweep_heatmap(sweep, metric: str = "position_rmse") -> Figure:
     mid = (finite.min() + finite.max()) / 2 if finite.size else 0.0
     for (i, j), value in np.ndenumerate(mean):
         if np.isfinite(value):
-            ax.text(j, i, f"{value:.3g}", ha="center", va="center", fontsize="small",
+            ax.text(j, i, f"{value:.4g}", ha="center", va="center", fontsize="small",
                     color="k" if value > mid else "w")
     ax.set_xticks(range(mean.shape[1]), [value_text(v) for v in sweep.grid[keys[1]]])
     ax.set_yticks(range(mean.shape[0]), [value_text(v) for v in sweep.grid[keys[0]]])

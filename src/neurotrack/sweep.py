@@ -276,7 +276,24 @@ def _pack(owners: Sequence[tuple[int, str, np.ndarray]], chunk: int) -> list[lis
     return tasks
 
 
-def _default_workers() -> int:
+def _exit_with_parent(parent: int) -> None:
+    """Pool initializer: end this worker when the process that started it is gone.
+
+    A parent stopped without a chance to clean up (SIGKILL) would otherwise leave its
+    workers waiting for tasks for ever.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="neurotrack-parent-watch", daemon=True).start()
+
+
+def _cpu_count() -> int:
     return os.cpu_count() or 1
 
 
@@ -290,7 +307,7 @@ class _Runner:
 
     def __init__(self, workers: int | None = None, cluster: str | None = None,
                  connect_timeout: float = 10.0, threads: int | None = None):
-        self.workers = _default_workers() if workers is None else int(workers)
+        self.workers = 1 if workers is None else int(workers)
         if self.workers < 1:
             raise SweepError(f"workers must be >= 1 (got {workers})")
         self.cluster = cluster
@@ -350,17 +367,19 @@ class _Runner:
         from concurrent.futures.process import BrokenProcessPool
 
         # One numba thread pool per process: share the cores among the processes.
-        threads = self.threads or max(1, _default_workers() // n_proc)
+        threads = self.threads or max(1, _cpu_count() // n_proc)
         self._pool = ProcessPoolExecutor(max_workers=n_proc,
-                                         mp_context=multiprocessing.get_context("spawn"))
+                                         mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_exit_with_parent,
+                                         initargs=(os.getpid(),))
         index = {self._pool.submit(run_pieces, payload, keep_every, threads): i
                  for i, payload in enumerate(payloads)}
         for future in as_completed(index):
             try:
                 result = future.result()
             except BrokenProcessPool:
-                raise WorkerError("a worker process died (out of memory, or killed); "
-                                  "finished results are kept") from None
+                raise WorkerError("a worker process died (out of memory, or killed)"
+                                  ) from None
             yield index[future], result
 
     def _run_dask(self, payloads, keep_every):
@@ -372,7 +391,7 @@ class _Runner:
                                        key=f"neurotrack-{token}-{i}", pure=False)
                          for i, payload in enumerate(payloads)]
         index = {f.key: i for i, f in enumerate(self._futures)}
-        for future in as_completed(self._futures):
+        for future in as_completed(self._futures, loop=client.loop):
             try:
                 result = future.result()
             except Exception as exc:
@@ -429,6 +448,9 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+            fh.flush()
+            # On disk before the rename, so that a crash never leaves a renamed, empty file.
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -452,7 +474,7 @@ def _csv_text(header: Sequence[str], rows) -> str:
 
 def _run_rows(prefix: Sequence[str], seeds, diverged, metrics) -> list[list[str]]:
     return [[*prefix, str(int(s)), "True" if d else "False", *map(_float_text, row)]
-            for s, d, row in zip(seeds, diverged, metrics)]
+            for s, d, row in zip(seeds, diverged, metrics, strict=True)]
 
 
 def _pyarrow():
@@ -570,8 +592,9 @@ def run_montecarlo(scenario: Scenario, n_runs: int, *, workers: int | None = Non
     scenario : Scenario
     n_runs : int
     workers : int, optional
-        Local worker processes (default: the number of CPUs); with one, or with a
-        single task, everything runs in this process.
+        Local worker processes (default 1: everything runs in this process, numba's
+        threads spreading each batch over the cores); with one, or with a single task,
+        everything runs in this process.
     chunk : int
         Robots per task.
     keep_every : int, optional
@@ -598,7 +621,7 @@ def run_montecarlo(scenario: Scenario, n_runs: int, *, workers: int | None = Non
     parts: dict[int, dict] = {}
     with _Runner(workers, threads=threads) as runner:
         for i, outputs in runner.run(tasks, keep):
-            for piece, output in zip(tasks[i], outputs):
+            for piece, output in zip(tasks[i], outputs, strict=True):
                 parts[piece.start] = output
                 if on_progress is not None:
                     on_progress(len(piece.seeds))
@@ -631,7 +654,7 @@ def write_montecarlo(mc: MonteCarloResult, out_dir: str | os.PathLike,
     p5, p50, p95 = mc.error_band()
     mean, lo, hi, count = mc.nees_band()
     bands = [[_float_text(v) for v in row[:-1]] + [str(int(row[-1]))]
-             for row in zip(mc.t, p5, p50, p95, mean, lo, hi, count)]
+             for row in zip(mc.t, p5, p50, p95, mean, lo, hi, count, strict=True)]
     summary = {k: v for k, v in mc.summary().items() if k != "metrics"}
     summary["metrics"] = {name: {k: _json_value(v) for k, v in stats.items()}
                           for name, stats in mc.summary()["metrics"].items()}
@@ -870,7 +893,7 @@ def plan_sweep(scenario: str | os.PathLike, grid: Mapping[str, Sequence],
         raise ScenarioError(f"the grid has {n_cells:,} cells; at most {MAX_CELLS:,} allowed")
     cells = []
     for index, combo in enumerate(itertools.product(*grid.values())):
-        values = dict(zip(grid, combo))
+        values = dict(zip(grid, combo, strict=True))
         try:
             cell_scenario = load_scenario(scenario, {**overrides, **values})
         except ScenarioError as exc:
@@ -939,6 +962,7 @@ class SweepOutcome:
     skipped: int  # cells found finished in OUT/cells
     computed: int  # cells run now
     figures: list[Path] = field(default_factory=list)
+    where: str = ""  # where the cells ran: "in this process", "on 2 worker processes", ...
 
 
 def _check_manifest(out: Path, manifest: dict) -> None:
@@ -1002,7 +1026,8 @@ def run_sweep(plan: SweepPlan, out_dir: str | os.PathLike, *, workers: int | Non
         New, empty, or a directory of the same sweep (same :meth:`SweepPlan.manifest`),
         whose finished cells are kept and not run again.
     workers : int, optional
-        Local worker processes (default: the number of CPUs); one runs in this process.
+        Local worker processes (default 1: this process, numba's threads spreading
+        each batch over the cores).
     chunk : int
         Largest number of robots per task.
     cluster : str, optional
@@ -1057,11 +1082,12 @@ def run_sweep(plan: SweepPlan, out_dir: str | os.PathLike, *, workers: int | Non
         todo = [c for c in plan.cells if not (cells_dir / f"{c.id}.csv").is_file()]
         skipped = len(plan.cells) - len(todo)
         tasks = _pack([(c.index, scenario_to_toml(c.scenario), c.seeds) for c in todo], chunk)
+        where = runner.describe(len(tasks)) if tasks else "nothing to run"
         if on_start is not None:
-            on_start(len(todo), skipped, runner.describe(len(tasks)))
+            on_start(len(todo), skipped, where)
         pending = {c.index: {} for c in todo}
         for i, outputs in runner.run(tasks, None):
-            for piece, output in zip(tasks[i], outputs):
+            for piece, output in zip(tasks[i], outputs, strict=True):
                 parts = pending[piece.owner]
                 parts[piece.start] = output
                 if on_progress is not None:
@@ -1079,7 +1105,7 @@ def run_sweep(plan: SweepPlan, out_dir: str | os.PathLike, *, workers: int | Non
                 if on_cell is not None:
                     on_cell(cell)
     result, paths = _write_sweep_tables(plan, out, metric, figures)
-    return SweepOutcome(result, skipped, len(todo), paths)
+    return SweepOutcome(result, skipped, len(todo), paths, where)
 
 
 def _write_sweep_tables(plan: SweepPlan, out: Path, metric: str, figures: bool):
