@@ -52,8 +52,9 @@ def run_batch(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, acce
         Receive the kept rows (K = 0 when ``keep_every`` is 0).
     """
     n_rows = sim.n_steps + 1
-    for i in prange(len(generators)):
-        draws = draw_noise(generators[i], n_rows)
+    for i in prange(metrics.shape[0]):
+        # prange indices are unsigned; a typed list is indexed with a signed integer.
+        draws = draw_noise(generators[np.int64(i)], n_rows)
         log = np.empty((n_rows, N_COLUMNS))
         rows = run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor,
                         accel_std, draws, z0, log)
