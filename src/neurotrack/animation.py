@@ -18,7 +18,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, Polygon
 
-from neurotrack.plots import evenly_spaced_rows, temp_file_beside
+from neurotrack.plots import evenly_spaced_rows
+from neurotrack.result import atomic_file
 
 FIGSIZE = (5.0, 5.0)
 """Size of the animation's figure, inches."""
@@ -252,22 +253,15 @@ def animate(result, out_path: str | os.PathLike, *, fps: float = 20,
     rows = evenly_spaced_rows(result.data.shape[0], n_frames)
     scene = _Scene(result)
     out.parent.mkdir(parents=True, exist_ok=True)
-    # The writer opens the file by name (Pillow and ffmpeg pick the format from the
-    # suffix), so the temporary file keeps it.
-    fd, tmp = temp_file_beside(out, suffix)
-    os.close(fd)
     try:
-        with writer.saving(scene.fig, tmp, dpi=DPI):
-            for row in rows:
-                scene.update(int(row))
-                writer.grab_frame()
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+        # The writer opens the file by name (Pillow and ffmpeg pick the format from the
+        # suffix), so the temporary file keeps it.
+        with atomic_file(out, suffix) as (fd, tmp):
+            os.close(fd)
+            with writer.saving(scene.fig, tmp, dpi=DPI):
+                for row in rows:
+                    scene.update(int(row))
+                    writer.grab_frame()
     finally:
         scene.fig.clear()
     return int(rows.size)

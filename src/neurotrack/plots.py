@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import functools
 import os
-import secrets
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import MappingProxyType
@@ -44,6 +43,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse
 from matplotlib.ticker import MaxNLocator, NullLocator
+
+from neurotrack.result import atomic_file
 
 FIGSIZE = (7.0, 4.0)
 """Size of every figure, inches."""
@@ -553,36 +554,6 @@ COMPARISON_FIGURES: Mapping[str, Callable[..., Figure]] = MappingProxyType({
 
 # ---------------------------------------------------------------- files
 
-def temp_file_beside(path: str | os.PathLike, suffix: str) -> tuple[int, str]:
-    """Create a new, empty, hidden file in the directory of ``path``, for an atomic write.
-
-    Unlike :func:`tempfile.mkstemp` (mode 0600) the file gets the mode of any new file
-    (0666 less the umask), so that it keeps ordinary permissions once renamed to ``path``.
-
-    Parameters
-    ----------
-    path : path
-        The file the temporary one will replace.
-    suffix : str
-        End of the temporary file's name.
-
-    Returns
-    -------
-    fd : int
-        Open descriptor, for writing.
-    name : str
-        Path of the temporary file.
-    """
-    path = Path(path)
-    for _ in range(100):
-        name = path.parent / f".{path.stem}.{secrets.token_hex(6)}{suffix}"
-        try:
-            return os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(name)
-        except FileExistsError:
-            continue
-    raise FileExistsError(f"no free temporary name beside {path}")
-
-
 def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     """Write ``fig`` as a PNG to ``path`` atomically.
 
@@ -601,24 +572,17 @@ def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     Path
     """
     path = Path(path)
-    fd, tmp = temp_file_beside(path, ".png.tmp")
     engine = fig.get_layout_engine()
     try:
-        if engine is not None:
-            # savefig with a layout engine renders the figure twice (a layout pass with
-            # drawing disabled, then the real one); laying out here and saving without an
-            # engine gives the same pixels ~15 % faster.
-            engine.execute(fig)
-            fig.set_layout_engine(None)
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+        with atomic_file(path, ".png.tmp") as (fd, _):
+            if engine is not None:
+                # savefig with a layout engine renders the figure twice (a layout pass with
+                # drawing disabled, then the real one); laying out here and saving without
+                # an engine gives the same pixels ~15 % faster.
+                engine.execute(fig)
+                fig.set_layout_engine(None)
+            with os.fdopen(fd, "wb") as fh:
+                fig.savefig(fh, format="png", dpi=DPI)
     finally:
         if engine is not None:
             fig.set_layout_engine(engine)

@@ -42,7 +42,8 @@ import math
 import os
 import shutil
 import tempfile
-from contextlib import contextmanager
+import secrets
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -123,6 +124,55 @@ def _json_value(x):
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
+
+
+def temp_file_beside(path: str | os.PathLike, suffix: str) -> tuple[int, str]:
+    """Create a new, empty, hidden file in the directory of ``path``, for an atomic write.
+
+    Unlike :func:`tempfile.mkstemp` (mode 0600) the file gets the mode of any new file
+    (0666 less the umask), so that it keeps ordinary permissions once renamed to ``path``.
+
+    Parameters
+    ----------
+    path : path
+        The file the temporary one will replace.
+    suffix : str
+        End of the temporary file's name.
+
+    Returns
+    -------
+    fd : int
+        Open descriptor, for writing.
+    name : str
+        Path of the temporary file.
+    """
+    path = Path(path)
+    for _ in range(100):
+        name = path.parent / f".{path.stem}.{secrets.token_hex(6)}{suffix}"
+        try:
+            return os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(name)
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name beside {path}")
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike, suffix: str = ".tmp"):
+    """Write one file atomically: a hidden temporary beside it, then one rename.
+
+    Yields ``(fd, name)`` of the temporary file (see :func:`temp_file_beside`; the
+    caller writes through ``fd`` or by name and closes ``fd``).  When the block succeeds
+    the temporary replaces ``path``; on any failure, an interrupt included, it is removed.
+    A reader sees the old file or the whole new one, never a part.
+    """
+    fd, tmp = temp_file_beside(path, suffix)
+    try:
+        yield fd, tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
 
 
 @contextmanager

@@ -753,6 +753,19 @@ def preset_description(name: str) -> str:
 # Loading and overrides
 
 
+def split_assignment(item: str) -> tuple[str, str] | None:
+    """Split ``"section.key=TEXT"`` into the normalised dotted key and the text.
+
+    Returns None when there is no ``=`` or the key is not a dotted path of non-empty
+    names (the caller words the error for its own option).
+    """
+    key, sep, text = item.partition("=")
+    parts = [p.strip() for p in key.split(".")]
+    if not sep or len(parts) < 2 or not all(parts):
+        return None
+    return ".".join(parts), text
+
+
 def parse_set(items: Sequence[str]) -> dict[str, object]:
     """Parse command-line overrides of the form ``section.key=VALUE``.
 
@@ -777,19 +790,18 @@ def parse_set(items: Sequence[str]) -> dict[str, object]:
     """
     out: dict[str, object] = {}
     for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        parts = key.split(".")
-        if not sep or len(parts) < 2 or not all(p.strip() for p in parts):
+        split = split_assignment(item)
+        if split is None:
             raise ScenarioError(
                 f"malformed override {item!r}: expected KEY=VALUE with a dotted key "
                 "such as robot.mass=12.0 or initial.pose=[0.0,-1.0,0.0]"
             )
+        key, text = split
         try:
             value = tomllib.loads("v = " + text)["v"]
         except tomllib.TOMLDecodeError:
             value = text
-        out[".".join(p.strip() for p in parts)] = value
+        out[key] = value
     return out
 
 

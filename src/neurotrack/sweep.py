@@ -61,7 +61,6 @@ import itertools
 import json
 import math
 import os
-import secrets
 import tomllib
 import uuid
 import warnings
@@ -72,12 +71,14 @@ from pathlib import Path
 import numpy as np
 
 from neurotrack.metrics import METRIC_UNITS
+from neurotrack.result import atomic_file
 from neurotrack.scenario import (
     Scenario,
     ScenarioError,
     StabilityWarning,
     load_scenario,
     scenario_to_toml,
+    split_assignment,
     validate_scenario,
 )
 
@@ -425,18 +426,6 @@ def connect(address: str, timeout: float = 10.0):
 # Files
 
 
-def _temp_beside(path: Path) -> tuple[int, str]:
-    # Hidden (".name...tmp") so that a reader globbing *.csv never sees it; the mode of an
-    # ordinary new file (mkstemp would give 0600).
-    for _ in range(100):
-        name = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
-        try:
-            return os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(name)
-        except FileExistsError:
-            continue
-    raise FileExistsError(f"no free temporary name beside {path}")
-
-
 def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
     """Write a file through a hidden temporary beside it and one rename.
 
@@ -444,18 +433,12 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
     (an interrupt included) the temporary is removed.
     """
     path = Path(path)
-    fd, tmp = _temp_beside(path)
-    try:
+    with atomic_file(path, ".tmp") as (fd, _):
         with os.fdopen(fd, "wb") as fh:
             fh.write(data.encode("utf-8") if isinstance(data, str) else data)
             fh.flush()
             # On disk before the rename, so that a crash never leaves a renamed, empty file.
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
     return path
 
 
@@ -737,14 +720,12 @@ def parse_grid(items: Sequence[str]) -> dict[str, tuple]:
                             "--grid controller.c1=1,3,10")
     grid: dict[str, tuple] = {}
     for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        parts = key.split(".")
-        if not sep or len(parts) < 2 or not all(p.strip() for p in parts):
+        split = split_assignment(item)
+        if split is None:
             raise ScenarioError(
                 f"malformed --grid {item!r}: expected KEY=V1,V2,... with a dotted key, "
                 "e.g. controller.c1=1,3,10 or sensors.pose_std=0.01,0.05")
-        key = ".".join(p.strip() for p in parts)
+        key, text = split
         if key in grid:
             raise ScenarioError(f"--grid {key}: the key is given twice; list all its values "
                                 f"in one --grid {key}=V1,V2,...")
