@@ -88,3 +88,32 @@ def test_a_diverging_run_is_flagged_not_fatal():
     batch = simulate_batch(s, n_runs=2)
     assert batch.diverged.all()
     assert np.isnan(batch.metrics).all()
+
+
+def test_runs_with_their_own_parameters(scenario):
+    overrides = [{"controller.c1": 1.0}, {"controller.c1": 4.0}, {"controller.c1": 1.0},
+                 {"controller.kind": "conventional"}]
+    batch = simulate_batch(scenario, seeds=[0, 1, 2, 3], overrides=overrides)
+    for i, ov in enumerate(overrides):
+        variant = load_scenario("report", overrides={
+            "sim.duration": 3.0, "sensors.pose_dropout": 0.2,
+            "estimator.gate_probability": 0.99, **ov})
+        single = _vector(_single(variant, i).metrics())
+        assert np.array_equal(batch.metrics[i], single, equal_nan=True)
+    frame = batch.to_pandas()
+    assert frame["controller.c1"].tolist()[:3] == [1.0, 4.0, 1.0]
+    assert frame["controller.kind"].tolist()[3] == "conventional"
+    with pytest.raises(ValueError):
+        simulate_batch(scenario, seeds=[0, 1], overrides=[{}])
+
+
+def test_overrides_keep_unset_settings_unset():
+    base = load_scenario("report", overrides={"sim.duration": 1.0, "sensors.pose_rate": None})
+    batch = simulate_batch(base, seeds=[0], overrides=[{"controller.c1": 3.0}],
+                           keep_every=1)
+    variant = load_scenario("report", overrides={"sim.duration": 1.0,
+                                                 "sensors.pose_rate": None,
+                                                 "controller.c1": 3.0})
+    r = _single(variant, 0)
+    assert np.isfinite(r["z_x"]).all()  # a pose reading every step
+    np.testing.assert_array_equal(batch.nees[0], r["nees"])

@@ -11,7 +11,8 @@ or the machine, and memory is O(N) plus one log per thread.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,7 @@ from numba import njit, prange
 from numba.typed import List
 
 from neurotrack.metrics import C_ED, C_EL, C_NEES, METRIC_NAMES, N_METRICS, metric_vector
+from neurotrack.scenario import with_overrides
 from neurotrack.sensors import draw_noise, noise_generators
 from neurotrack.simulate import N_COLUMNS, kernel_inputs, run_loop
 
@@ -92,6 +94,8 @@ class BatchResult:
         True position error √(e_D² + e_L²) at the kept rows, m.
     nees : ndarray, shape (N, K) or None
         Pose NEES at the kept rows (NaN with the oracle).
+    parameters : tuple of dict or None
+        Each run's overrides, when the runs had their own parameter values.
     """
 
     scenario: object
@@ -101,6 +105,7 @@ class BatchResult:
     t: np.ndarray | None = None
     position_error: np.ndarray | None = None
     nees: np.ndarray | None = None
+    parameters: tuple | None = None
 
     @property
     def metric_names(self) -> tuple[str, ...]:
@@ -108,18 +113,28 @@ class BatchResult:
         return METRIC_NAMES
 
     def to_pandas(self):
-        """One row per run: ``seed``, ``diverged``, then every metric (needs pandas)."""
+        """One row per run: its parameters (with ``overrides``), ``seed``, ``diverged``,
+        then every metric (needs pandas)."""
         import pandas as pd
 
         frame = pd.DataFrame(self.metrics, columns=list(METRIC_NAMES))
         frame.insert(0, "diverged", self.diverged)
         frame.insert(0, "seed", self.seeds)
+        if self.parameters is not None:
+            keys = sorted({k for p in self.parameters for k in p})
+            for j, key in enumerate(keys):
+                frame.insert(j, key, [p.get(key) for p in self.parameters])
         return frame
 
 
 def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | None = None,
-                   keep_every: int | None = None, threads: int | None = None) -> BatchResult:
+                   keep_every: int | None = None, threads: int | None = None,
+                   overrides: Sequence[Mapping[str, object]] | None = None) -> BatchResult:
     """Run a scenario for many seeds in one compiled, parallel call.
+
+    With ``overrides`` each run may also have its own parameter values: the runs are
+    grouped by identical overrides and each group is one compiled call (the compiled
+    loop shares one parameter set across its robots).
 
     Parameters
     ----------
@@ -132,6 +147,9 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
         Also keep every k-th row of each run's position error and NEES.
     threads : int, optional
         numba threads for the loop over robots (default: numba's, all cores).
+    overrides : sequence of mapping, optional
+        One mapping of dotted keys per run (``{"controller.c1": 3.0}``), applied to the
+        scenario for that run; its keys become columns of :meth:`BatchResult.to_pandas`.
 
     Returns
     -------
@@ -143,7 +161,9 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
     ------
     ValueError
         Neither or both of ``seeds`` and ``n_runs``; a negative seed; ``n_runs`` or
-        ``keep_every`` < 1.
+        ``keep_every`` < 1; ``overrides`` of another length than the runs.
+    neurotrack.scenario.ScenarioError
+        An override that does not fit the schema.
     """
     if (seeds is None) == (n_runs is None):
         raise ValueError("give either seeds or n_runs")
@@ -156,6 +176,8 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
         raise ValueError("seeds must be a non-empty list of integers >= 0")
     if keep_every is not None and keep_every < 1:
         raise ValueError(f"keep_every must be >= 1 (got {keep_every})")
+    if overrides is not None:
+        return _batch_with_overrides(scenario, seeds, keep_every, threads, list(overrides))
     robot, gains, ref, dist, sim, est, tw, po, accel, _, z0 = kernel_inputs(
         scenario, draw=False)
     n = seeds.size
@@ -186,3 +208,35 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
     t = np.arange(n_kept) * k * sim.dt if k else None
     return BatchResult(scenario, seeds, metrics, diverged, t,
                        position_error if k else None, nees if k else None)
+
+
+def _batch_with_overrides(scenario, seeds, keep_every, threads, overrides) -> BatchResult:
+    if len(overrides) != seeds.size:
+        raise ValueError(f"overrides must hold one mapping per run: {len(overrides)} for "
+                         f"{seeds.size} runs")
+    groups: dict[str, list[int]] = {}
+    for i, ov in enumerate(overrides):
+        groups.setdefault(json.dumps(dict(ov), sort_keys=True, default=str), []).append(i)
+    parts = {}
+    for key, rows in groups.items():
+        variant = with_overrides(scenario, json.loads(key), f"overrides of run {rows[0]}")
+        parts[key] = (rows, simulate_batch(variant, seeds=seeds[rows], keep_every=keep_every,
+                                           threads=threads))
+    first = next(iter(parts.values()))[1]
+    n = seeds.size
+    metrics = np.empty((n, N_METRICS))
+    diverged = np.zeros(n, dtype=np.bool_)
+    kept = first.position_error.shape[1] if first.position_error is not None else None
+    position_error = np.empty((n, kept)) if kept is not None else None
+    nees = np.empty((n, kept)) if kept is not None else None
+    for rows, part in parts.values():
+        metrics[rows] = part.metrics
+        diverged[rows] = part.diverged
+        if kept is not None:
+            if part.position_error.shape[1] != kept:
+                raise ValueError("overrides that change sim.dt or sim.duration cannot keep "
+                                 "series of one length; drop keep_every")
+            position_error[rows] = part.position_error
+            nees[rows] = part.nees
+    return BatchResult(scenario, seeds, metrics, diverged, first.t, position_error, nees,
+                       tuple(dict(ov) for ov in overrides))

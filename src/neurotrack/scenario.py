@@ -877,6 +877,27 @@ def load_scenario(
     return validate_scenario(data, source)
 
 
+def with_overrides(scenario: Scenario, overrides: Mapping[str, object],
+                   source: str = "overrides") -> Scenario:
+    """A validated copy of a scenario with dotted-key overrides applied.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    overrides : mapping
+        Dotted key -> value, as for :func:`load_scenario`.
+    source : str
+        Where the overrides came from, for the error message.
+
+    Raises
+    ------
+    ScenarioError
+        If an override does not fit the schema.
+    """
+    data = _apply_overrides(scenario.model_dump(), overrides, source)
+    return validate_scenario(data, source)
+
+
 def _submodels(annotation: Any) -> list[type[BaseModel]]:
     """The model classes an annotation can hold (one section, or a union's members)."""
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
