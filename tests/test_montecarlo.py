@@ -153,7 +153,7 @@ def test_oracle_has_no_nees_and_still_writes(tmp_path):
 
 
 def test_parquet_holds_the_same_table_when_pyarrow_is_installed(mc, tmp_path):
-    pq = pytest.importorskip("pyarrow.parquet")
+    import pyarrow.parquet as pq  # in the test extra: this test must run, not skip
     write_montecarlo(mc, tmp_path / "mc", figures=False)
     table = pq.read_table(tmp_path / "mc" / "runs.parquet").to_pydict()
     assert list(table) == ["seed", "diverged", *METRICS]

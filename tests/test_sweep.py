@@ -358,7 +358,7 @@ def test_cell_file_that_does_not_match_the_plan_is_refused(tmp_path):
 
 
 def test_parquet_holds_the_same_table_when_pyarrow_is_installed(tmp_path):
-    pq = pytest.importorskip("pyarrow.parquet")
+    import pyarrow.parquet as pq  # in the test extra: this test must run, not skip
     poses = ([0.0, 0.0, 0.0], [0.5, -0.5, 0.1])
     plan = plan_sweep("report", {"controller.c2": (5, 20), "initial.pose": poses}, 3,
                       {"sim.duration": 1.0})
