@@ -131,7 +131,7 @@ def draw_noise(generators, n_rows):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sensor_reading(states, row, col, params, normal, faults, j, out):
     """One sensor reading of a true value: noise, dropout and outlier.
 

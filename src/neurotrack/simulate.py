@@ -165,7 +165,7 @@ def integrate_step(method, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains, ref, 
             z[5] + s * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _arrival(params, k, hist, col, normal, faults, out):
     """The reading that reaches the filter at step k, if any.
 
@@ -205,7 +205,7 @@ def initial_estimate(est, normal):
     return pose, twist
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pose_nees(x, y, theta, mean, cov):
     """Normalised estimation error squared eᵀ P⁻¹ e of a pose estimate (θ error wrapped).
 

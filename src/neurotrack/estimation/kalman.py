@@ -26,7 +26,7 @@ from neurotrack.estimation.linalg import (
 )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def kf_predict(x, p, b, u, q, x_out, p_out):
     """KF prediction with A = I, report eqs. (3), (4), (38), (39).
 
@@ -56,7 +56,7 @@ def kf_predict(x, p, b, u, q, x_out, p_out):
             p_out[i, j] = p[i, j] + q[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def kf_update(x, p, z, r, gate, x_out, p_out):
     """KF update with a direct reading of [v, ω], report eqs. (5), (6), (40)-(42).
 

@@ -37,7 +37,7 @@ def pose_motion_jacobian(theta, v, dt, out):
     out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def input_noise_cov(theta, q_input, q_floor, out):
     """Pose process noise from the velocity input's error, G diag(q) Gᵀ + Q_floor.
 

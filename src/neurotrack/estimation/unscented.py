@@ -70,7 +70,7 @@ def _cholesky3(p, scale):
     return True, l00, l10, l20, l11, l21, math.sqrt(d2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sigma_points(x, p, n_plus_lambda, out, work):
     """Scaled sigma points around a pose (x, P), report eqs. (10), (12), (14) corrected.
 
@@ -112,7 +112,7 @@ def sigma_points(x, p, n_plus_lambda, out, work):
     return repairs
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov):
     """Weighted mean and covariance of 3-component sigma points, given the angle's mean.
 
@@ -189,7 +189,7 @@ def unscented_transform(sigmas, wm, wc, noise, angle, mean, cov):
     weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def ukf_predict(x, p, v, omega, dt, q, wm, wc, n_plus_lambda, x_out, p_out, sig, sig_f, work):
     """UKF prediction through the pose model (43), report eqs. (16)-(18).
 
