@@ -152,7 +152,8 @@ def test_estimate_error_figure(run, component, true, hat, z, p):
     err_line, z_line = ax.get_lines()[:2]
     err, z_err = run[true] - run[hat], run[true] - run[z]
     if component == "theta":
-        err, z_err = plots.wrap_angle(err), plots.wrap_angle(z_err)
+        # An independent wrap to [-π, π), not the code under test.
+        err, z_err = (err + np.pi) % (2 * np.pi) - np.pi, (z_err + np.pi) % (2 * np.pi) - np.pi
     np.testing.assert_allclose(err_line.get_xdata(), run.t)
     np.testing.assert_allclose(err_line.get_ydata(), err, rtol=0, atol=1e-15)
     np.testing.assert_allclose(z_line.get_ydata(), z_err, rtol=0, atol=1e-15, equal_nan=True)

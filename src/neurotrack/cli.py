@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import signal
 import threading
 import warnings
@@ -24,6 +23,7 @@ from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeEl
 from rich.table import Table
 from rich.text import Text
 
+from neurotrack.result import json_value
 from neurotrack.scenario import (
     Scenario,
     ScenarioError,
@@ -57,13 +57,6 @@ def _load(scenario: str, sets: Sequence[str], seed: int | None) -> Scenario:
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     return loaded
-
-
-def _json_safe(value: Any) -> Any:
-    # JSON has no NaN or infinity; null is what metrics.json (write_run) writes too.
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _format_value(value: float | None) -> str:
@@ -152,7 +145,7 @@ def run(
 
     metrics = result.metrics()
     if as_json:
-        typer.echo(json.dumps({name: _json_safe(v) for name, v in metrics.items()}))
+        typer.echo(json.dumps({name: json_value(v) for name, v in metrics.items()}))
     elif not quiet:
         Console().print(_metrics_table(f"{loaded.name}: metrics", metrics))
         typer.echo(f"results written to {out_dir}", err=True)
@@ -277,7 +270,7 @@ def compare(
         progress.advance(task)
     rows = comparison.table()
     if as_json:
-        typer.echo(json.dumps([{k: _json_safe(v) for k, v in row.items()} for row in rows]))
+        typer.echo(json.dumps([{k: json_value(v) for k, v in row.items()} for row in rows]))
     elif not quiet:
         table = Table(title=f"{loaded.name}: comparison (same seed, same noise)")
         table.add_column("metric")
@@ -405,7 +398,7 @@ def montecarlo(
         typer.echo(f"warning: {diverged} of {runs} runs diverged; their metrics are empty in "
                    "runs.csv and left out of the statistics", err=True)
     if as_json:
-        metrics = {name: {k: _json_safe(v) for k, v in stats.items()}
+        metrics = {name: {k: json_value(v) for k, v in stats.items()}
                    for name, stats in summary["metrics"].items()}
         typer.echo(json.dumps({**summary, "metrics": metrics}))
     elif not quiet:
@@ -415,7 +408,7 @@ def montecarlo(
             table.add_column(column, justify="left" if column in ("metric", "unit")
                              else "right")
         for name, stats in summary["metrics"].items():
-            table.add_row(Text(name), *(Text(_format_value(_json_safe(stats[s])))
+            table.add_row(Text(name), *(Text(_format_value(json_value(stats[s])))
                                         for s in ("mean", "std", "p5", "p50", "p95")),
                           Text(stats["unit"]))
         _wide_console().print(table)
@@ -534,7 +527,7 @@ def sweep(
             table.add_column(column, justify="right")
         for i, cell in enumerate(plan.cells):
             table.add_row(Text(cell.id), *(Text(value_text(v)) for v in cell.values.values()),
-                          *(Text(_format_value(_json_safe(float(a[i])))) for a in (mean, std,
+                          *(Text(_format_value(json_value(float(a[i])))) for a in (mean, std,
                                                                                      p50)))
         _wide_console().print(table)
         typer.echo(f"{outcome.computed} cells run, {outcome.skipped} already done "

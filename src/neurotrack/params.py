@@ -177,15 +177,12 @@ class Sim(NamedTuple):
         ``DYNAMIC`` or ``KINEMATIC``.
     integrator : int
         ``RK4`` or ``EULER``.
-    estimator : int
-        ``ORACLE``, ``UKF`` or ``EKF`` (a copy of ``Estimator.kind``).
     """
 
     dt: float
     n_steps: int
     mode: int = DYNAMIC
     integrator: int = RK4
-    estimator: int = ORACLE
 
 
 class Estimator(NamedTuple):

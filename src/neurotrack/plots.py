@@ -44,6 +44,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse
 from matplotlib.ticker import MaxNLocator, NullLocator
 
+from neurotrack.control.tracking_error import wrap_angle as _wrap_scalar
 from neurotrack.result import atomic_file
 
 FIGSIZE = (7.0, 4.0)
@@ -90,9 +91,16 @@ def evenly_spaced_rows(n_rows: int, count: int) -> np.ndarray:
     return np.round(np.linspace(0, n_rows - 1, count)).astype(int)
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-π, π), rad."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+_wrap_elementwise = np.vectorize(_wrap_scalar, otypes=[float])
+
+
+def wrap_angle(a) -> np.ndarray:
+    """Angles wrapped to [-π, π), rad, elementwise, with the loop's own compiled wrap.
+
+    NaN (no reading) stays NaN, silently.
+    """
+    with np.errstate(invalid="ignore"):
+        return _wrap_elementwise(a)
 
 
 def _new_figure(nrows: int = 1, *, sharex: bool = True):

@@ -120,7 +120,8 @@ class Result:
         return compute_metrics(self)
 
 
-def _json_value(x):
+def json_value(x):
+    """``x`` as JSON can hold it: a non-finite float (JSON has no NaN) becomes ``None``."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
@@ -204,7 +205,7 @@ def write_run_files(result: Result, directory: Path, figures: bool = False) -> N
     """Write a run's files into an existing directory (see :func:`write_run`)."""
     from neurotrack.scenario import scenario_to_toml
 
-    metrics = {k: _json_value(v) for k, v in result.metrics().items()}
+    metrics = {k: json_value(v) for k, v in result.metrics().items()}
     (directory / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     # 17 significant digits: the CSV reloads to the same float64 values bit for bit.
     np.savetxt(directory / "timeseries.csv", result.data, delimiter=",", fmt="%.17g",

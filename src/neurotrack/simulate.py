@@ -585,7 +585,7 @@ def kernel_inputs(scenario, draw: bool = True):
     dist = Disturbance(_DISTURBANCE_CODES[ds.kind], float(ds.force), float(ds.moment),
                        float(ds.start), float(ds.frequency))
     sim = Sim(float(sm.dt), int(scenario.n_steps), _MODE_CODES[sm.mode],
-              _INTEGRATOR_CODES[sm.integrator], _ESTIMATOR_CODES[scenario.estimator.kind])
+              _INTEGRATOR_CODES[sm.integrator])
     draws = draw_noise(noise_generators(int(sm.seed)), sim.n_steps + 1) if draw else None
     est, twist, pose, accel = estimator_inputs(scenario, robot)
     pose0, twist0 = scenario.initial.pose, scenario.initial.twist

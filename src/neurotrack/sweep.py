@@ -71,7 +71,7 @@ from pathlib import Path
 import numpy as np
 
 from neurotrack.metrics import METRIC_UNITS
-from neurotrack.result import atomic_file
+from neurotrack.result import atomic_file, json_value
 from neurotrack.scenario import (
     Scenario,
     ScenarioError,
@@ -486,12 +486,6 @@ def _write_parquet(path: Path, columns: dict[str, object]) -> bool:
     return True
 
 
-def _json_value(x):
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 # ---------------------------------------------------------------------------------------
 # Monte Carlo
 
@@ -639,7 +633,7 @@ def write_montecarlo(mc: MonteCarloResult, out_dir: str | os.PathLike,
     bands = [[_float_text(v) for v in row[:-1]] + [str(int(row[-1]))]
              for row in zip(mc.t, p5, p50, p95, mean, lo, hi, count, strict=True)]
     summary = {k: v for k, v in mc.summary().items() if k != "metrics"}
-    summary["metrics"] = {name: {k: _json_value(v) for k, v in stats.items()}
+    summary["metrics"] = {name: {k: json_value(v) for k, v in stats.items()}
                           for name, stats in mc.summary()["metrics"].items()}
     with atomic_directory(out_dir) as tmp:
         (tmp / "runs.csv").write_text(montecarlo_runs_csv(mc), encoding="utf-8")
