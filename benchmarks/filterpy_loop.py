@@ -69,7 +69,7 @@ def filterpy_loop(scenario):
     tuple of ndarray
         True poses and the UKF's estimates, shapes (T, 3).
     """
-    robot, gains, ref, dist, sim, est, tw, po, accel, draws, z0 = kernel_inputs(scenario)
+    robot, gains, ref, dist, sim, est, tw, po, accel, draws, z0, _ = kernel_inputs(scenario)
     dt = sim.dt
     kf = KalmanFilter(dim_x=2, dim_z=2, dim_u=2)
     kf.F, kf.H, kf.B, kf.Q, kf.R = np.eye(2), np.eye(2), est.kf_b, est.kf_q, est.kf_r

@@ -290,7 +290,7 @@ def test_docs_scenarios_md_is_up_to_date():
 def test_docs_document_every_field_of_every_section():
     found = blocks(DOC.read_text(encoding="utf-8"))
     expected = section_models()
-    assert len(expected) == 1 + 9 + 6  # top level, 9 plain tables, 6 reference kinds
+    assert len(expected) == 1 + 10 + 6  # top level, 10 plain tables, 6 reference kinds
     for heading, model in expected.items():
         assert heading in found, f"no section {heading!r}"
         table = rows(found[heading])

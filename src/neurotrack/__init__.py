@@ -13,6 +13,7 @@ The public names, listed once here::
 from neurotrack.compare import Comparison, compare
 from neurotrack.result import COLUMNS, Result, load_run, write_run
 from neurotrack.scenario import (
+    PlantWarning,
     Scenario,
     ScenarioError,
     StabilityWarning,
@@ -25,6 +26,7 @@ from neurotrack.simulate import SimulationError, simulate
 __all__ = [
     "COLUMNS",
     "Comparison",
+    "PlantWarning",
     "Result",
     "Scenario",
     "ScenarioError",

@@ -22,7 +22,7 @@ from numba.typed import List
 from neurotrack.metrics import C_ED, C_EL, C_NEES, METRIC_NAMES, N_METRICS, metric_vector
 from neurotrack.scenario import with_overrides
 from neurotrack.sensors import draw_noise, noise_generators
-from neurotrack.simulate import N_COLUMNS, kernel_inputs, run_loop
+from neurotrack.simulate import N_COLUMNS, SimulationError, kernel_inputs, run_loop, simulate
 
 __all__ = ["BatchResult", "METRIC_NAMES", "simulate_batch"]
 
@@ -32,14 +32,15 @@ CHUNK = 4096
 
 @njit(cache=True, parallel=True)
 def run_batch(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std,
-              generators, z0, v0, w0, settling_tolerance, keep_every, metrics, diverged,
+              generators, z0, plant, v0, w0, settling_tolerance, keep_every, metrics, diverged,
               position_error, nees):
     """Run one robot per entry of ``generators`` in parallel; keep metrics only.
 
     Parameters
     ----------
-    robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0
-        As for :func:`neurotrack.simulate.run_loop` (shared by every robot).
+    robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant
+        As for :func:`neurotrack.simulate.run_loop` (shared by every robot; the plant is
+        the ideal one, which holds no state).
     generators : numba.typed.List of tuple
         Per robot, the generators of :func:`neurotrack.sensors.noise_generators`.
     v0, w0, settling_tolerance : float
@@ -59,7 +60,7 @@ def run_batch(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, acce
         draws = draw_noise(generators[np.int64(i)], n_rows)
         log = np.empty((n_rows, N_COLUMNS))
         rows = run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor,
-                        accel_std, draws, z0, log)
+                        accel_std, draws, z0, plant, log)
         if rows < n_rows:
             diverged[i] = True
             metrics[i, :] = np.nan
@@ -178,7 +179,9 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
         raise ValueError(f"keep_every must be >= 1 (got {keep_every})")
     if overrides is not None:
         return _batch_with_overrides(scenario, seeds, keep_every, threads, list(overrides))
-    robot, gains, ref, dist, sim, est, tw, po, accel, _, z0 = kernel_inputs(
+    if scenario.plant.kind != "ideal":
+        return _batch_one_by_one(scenario, seeds, keep_every)
+    robot, gains, ref, dist, sim, est, tw, po, accel, _, z0, plant = kernel_inputs(
         scenario, draw=False)
     n = seeds.size
     k = int(keep_every or 0)
@@ -189,7 +192,7 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
     nees = np.empty((n, n_kept))
     v0, w0 = scenario.initial.twist
     shared = (robot, gains, ref, dist, sim, est, tw, po, accel)
-    tail = (z0, float(v0), float(w0), float(scenario.metrics.settling_tolerance), k)
+    tail = (z0, plant, float(v0), float(w0), float(scenario.metrics.settling_tolerance), k)
     from numba import get_num_threads, set_num_threads
 
     previous = get_num_threads()
@@ -206,6 +209,40 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
     finally:
         set_num_threads(previous)
     t = np.arange(n_kept) * k * sim.dt if k else None
+    return BatchResult(scenario, seeds, metrics, diverged, t,
+                       position_error if k else None, nees if k else None)
+
+
+def _batch_one_by_one(scenario, seeds, keep_every) -> BatchResult:
+    """A batch on a plant with state of its own (MuJoCo): one :func:`simulate` per seed.
+
+    Each run has its own physics model and data, so the runs are independent and equal
+    their single runs by construction; they run one after another (MuJoCo is stepped from
+    the compiled loop, one model per run).
+    """
+    n = seeds.size
+    k = int(keep_every or 0)
+    n_kept = (scenario.n_steps // k + 1) if k else 0
+    metrics = np.empty((n, N_METRICS))
+    diverged = np.zeros(n, dtype=np.bool_)
+    position_error = np.empty((n, n_kept))
+    nees = np.empty((n, n_kept))
+    v0, w0 = scenario.initial.twist
+    tolerance = float(scenario.metrics.settling_tolerance)
+    for i, seed in enumerate(seeds):
+        run = with_overrides(scenario, {"sim.seed": int(seed)}, f"seed {int(seed)}")
+        try:
+            log = simulate(run).data
+        except SimulationError:
+            diverged[i] = True
+            metrics[i] = position_error[i] = nees[i] = np.nan
+            continue
+        metric_vector(log, float(scenario.sim.dt), float(v0), float(w0), tolerance,
+                      metrics[i])
+        rows = np.arange(n_kept) * k
+        position_error[i] = np.hypot(log[rows, C_ED], log[rows, C_EL])
+        nees[i] = log[rows, C_NEES]
+    t = np.arange(n_kept) * k * float(scenario.sim.dt) if k else None
     return BatchResult(scenario, seeds, metrics, diverged, t,
                        position_error if k else None, nees if k else None)
 

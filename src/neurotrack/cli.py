@@ -9,6 +9,7 @@ finished cells are kept; run the same command again to resume).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import signal
 import threading
@@ -25,6 +26,7 @@ from rich.text import Text
 
 from neurotrack.result import json_value
 from neurotrack.scenario import (
+    PlantWarning,
     Scenario,
     ScenarioError,
     StabilityWarning,
@@ -50,13 +52,24 @@ def _load(scenario: str, sets: Sequence[str], seed: int | None) -> Scenario:
     with warnings.catch_warnings(record=True) as caught:
         # "always": a second run in the same process must warn again.
         warnings.simplefilter("always", StabilityWarning)
+        warnings.simplefilter("always", PlantWarning)
         loaded = load_scenario(scenario, overrides)
     for w in caught:
-        if issubclass(w.category, StabilityWarning):
+        if issubclass(w.category, (StabilityWarning, PlantWarning)):
             typer.echo(f"warning: {w.message}", err=True)
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    _require_physics([loaded])
     return loaded
+
+
+def _require_physics(scenarios: Sequence[Scenario]) -> None:
+    """Refuse, with the install command, a MuJoCo scenario without the MuJoCo package."""
+    if any(s.plant.kind == "mujoco" for s in scenarios) \
+            and importlib.util.find_spec("mujoco") is None:
+        raise _fail('plant.kind = "mujoco" needs the MuJoCo package; install it with '
+                    'pip install "neurotrack[physics]" (allowed without it: '
+                    'plant.kind = "ideal")', 2)
 
 
 def _format_value(value: float | None) -> str:
@@ -238,6 +251,9 @@ def compare(
         "--controllers", help="Comma-separated: bioinspired,conventional.")] = None,
     estimators: Annotated[Optional[str], typer.Option(
         "--estimators", help="Comma-separated: ukf,ekf,oracle.")] = None,
+    plants: Annotated[Optional[str], typer.Option(
+        "--plants", help='Comma-separated: ideal,mujoco (mujoco needs "neurotrack[physics]").'
+    )] = None,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="Output directory (default: out/<scenario name>-compare).")] = None,
     seed: Seed = None,
@@ -246,7 +262,7 @@ def compare(
     quiet: Quiet = False,
     as_json: AsJson = False,
 ) -> None:
-    """Run one scenario under several controllers or estimators, with identical noise."""
+    """Run one scenario under several controllers, estimators or plants, with identical noise."""
     from neurotrack.compare import compare as run_all
     from neurotrack.compare import variants, write_comparison
     from neurotrack.metrics import METRIC_UNITS
@@ -254,15 +270,17 @@ def compare(
 
     try:
         loaded = _load(scenario, sets or [], seed)
-        n_runs = len(variants(loaded, _split(controllers), _split(estimators)))
+        runs = variants(loaded, _split(controllers), _split(estimators), _split(plants))
     except ScenarioError as exc:
         raise _fail(str(exc), 2) from None
+    _require_physics(list(runs.values()))
     out_dir = out if out is not None else Path("out") / f"{loaded.name}-compare"
     with _progress(not (quiet or as_json)) as progress:
-        task = progress.add_task("simulating", total=n_runs + 1)
+        task = progress.add_task("simulating", total=len(runs) + 1)
         try:
             comparison = run_all(loaded, _split(controllers), _split(estimators),
-                                 on_run=lambda label: progress.advance(task))
+                                 on_run=lambda label: progress.advance(task),
+                                 plants=_split(plants))
         except SimulationError as exc:
             raise _fail(str(exc), 1) from None
         progress.update(task, description="writing results")

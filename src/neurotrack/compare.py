@@ -1,8 +1,9 @@
-"""Run one scenario under several controllers and/or estimators and tabulate the results.
+"""Run one scenario under several controllers, estimators and/or plants and tabulate the
+results.
 
 Every variant keeps the scenario's seed, so all of them draw the same random numbers from
 the same streams (``neurotrack.sensors``): the noise realisations are identical and the
-differences in the table are the controller's or estimator's alone.
+differences in the table are the controller's, estimator's or plant's alone.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from neurotrack.simulate import simulate
 
 CONTROLLERS = ("bioinspired", "conventional")
 ESTIMATORS = ("ukf", "ekf", "oracle")
+PLANTS = ("ideal", "mujoco")
 
 TABLE_METRICS = (
     "velocity_jump",
@@ -80,15 +82,18 @@ def _names(values: Sequence[str] | None, allowed: Sequence[str], key: str) -> li
 
 
 def variants(scenario: Scenario, controllers: Sequence[str] | None = None,
-             estimators: Sequence[str] | None = None) -> dict[str, Scenario]:
+             estimators: Sequence[str] | None = None,
+             plants: Sequence[str] | None = None) -> dict[str, Scenario]:
     """The validated scenarios of a comparison, keyed by label.
 
     Parameters
     ----------
     scenario : Scenario
         The base scenario (its seed is kept by every variant).
-    controllers, estimators : sequence of str, optional
-        ``controller.kind`` and ``estimator.kind`` values; at least one of the two.
+    controllers, estimators, plants : sequence of str, optional
+        ``controller.kind``, ``estimator.kind`` and ``plant.kind`` values; at least one
+        axis.  Several axes give every combination, labelled ``controller/estimator/plant``
+        (the axes given only).
 
     Raises
     ------
@@ -96,34 +101,34 @@ def variants(scenario: Scenario, controllers: Sequence[str] | None = None,
         Unknown names, an empty list, neither axis given, or a variant that is not a
         valid scenario (e.g. the oracle-only kinematic mode with a UKF).
     """
-    if controllers is None and estimators is None:
-        raise ScenarioError("compare: give --controllers and/or --estimators, e.g. "
+    if controllers is None and estimators is None and plants is None:
+        raise ScenarioError("compare: give --controllers, --estimators and/or --plants, e.g. "
                             "--controllers bioinspired,conventional")
-    ctrl = _names(controllers, CONTROLLERS, "controllers")
-    est = _names(estimators, ESTIMATORS, "estimators")
+    axes = [("controller", _names(controllers, CONTROLLERS, "controllers")),
+            ("estimator", _names(estimators, ESTIMATORS, "estimators")),
+            ("plant", _names(plants, PLANTS, "plants"))]
     base = scenario.model_dump()
     out = {}
-    for c, e in itertools.product(ctrl, est):
-        data = {**base, "controller": dict(base["controller"]),
-                "estimator": dict(base["estimator"])}
-        if c is not None:
-            data["controller"]["kind"] = c
-        if e is not None:
-            data["estimator"]["kind"] = e
-        label = "/".join(x for x in (c, e) if x is not None)
+    for combo in itertools.product(*(names for _, names in axes)):
+        data = {**base, **{section: dict(base[section]) for section, _ in axes}}
+        for (section, _), kind in zip(axes, combo):
+            if kind is not None:
+                data[section]["kind"] = kind
+        label = "/".join(x for x in combo if x is not None)
         out[label] = validate_scenario(data, f"compare variant {label!r}")
     return out
 
 
 def compare(scenario: Scenario, controllers: Sequence[str] | None = None,
-            estimators: Sequence[str] | None = None, on_run=None) -> Comparison:
-    """Run a scenario once per controller and/or estimator, with the same noise.
+            estimators: Sequence[str] | None = None, on_run=None,
+            plants: Sequence[str] | None = None) -> Comparison:
+    """Run a scenario once per controller, estimator and/or plant, with the same noise.
 
     Parameters
     ----------
     scenario : Scenario
-    controllers, estimators : sequence of str, optional
-        See :func:`variants`; both given means every pair.
+    controllers, estimators, plants : sequence of str, optional
+        See :func:`variants`; several axes given means every combination.
     on_run : callable, optional
         Called with the label after each run (for progress displays).
 
@@ -132,7 +137,7 @@ def compare(scenario: Scenario, controllers: Sequence[str] | None = None,
     Comparison
     """
     results = {}
-    for label, variant in variants(scenario, controllers, estimators).items():
+    for label, variant in variants(scenario, controllers, estimators, plants).items():
         results[label] = simulate(variant)
         if on_run is not None:
             on_run(label)

@@ -45,6 +45,14 @@ DIST_CONSTANT = 1
 DIST_STEP = 2
 DIST_SINUSOID = 3
 
+# Plants: the ideal model (26-32 corrected) or a MuJoCo rigid-body robot.
+PLANT_IDEAL = 0
+PLANT_MUJOCO = 1
+
+# Where the physics plant's true [v, ω] comes from.
+TWIST_CHASSIS = 0
+TWIST_ODOMETRY = 1
+
 
 class Robot(NamedTuple):
     """Physical parameters of the differential-drive robot (report eqs. 27-32).
@@ -241,3 +249,54 @@ class Estimator(NamedTuple):
     twist0: np.ndarray
     twist_cov0: np.ndarray
     initial_std: np.ndarray
+
+
+class Plant(NamedTuple):
+    """What the closed loop advances between control steps.
+
+    The ideal plant needs nothing but its code; a MuJoCo plant is the address of
+    ``mj_step`` and of the model and data it steps (see ``neurotrack.plants.mujoco``),
+    plus views of the data's arrays.  Both are one record type, so the compiled loop has
+    one specialisation for both plants.
+
+    Attributes
+    ----------
+    kind : int
+        ``PLANT_IDEAL`` or ``PLANT_MUJOCO``.
+    step_fn, model, data : int
+        Addresses of ``mj_step``, the ``mjModel`` and the ``mjData`` (0 for the ideal plant).
+    substeps : int
+        Physics steps per control step.
+    twist_source : int
+        ``TWIST_CHASSIS`` (the chassis' velocity) or ``TWIST_ODOMETRY`` (the wheel rates).
+    body : int
+        Chassis body id: its row of ``xfrc``.
+    qpos : ndarray, shape (9,)
+        View of ``mjData.qpos``: free joint [x, y, z (m), qw, qx, qy, qz], then the right
+        and left wheel angles (rad).
+    qvel : ndarray, shape (8,)
+        View of ``mjData.qvel``: free joint [linear velocity in the world frame (m/s),
+        angular velocity in the chassis frame (rad/s)], then the wheel rates (rad/s).
+    ctrl : ndarray, shape (2,)
+        View of ``mjData.ctrl``: motor torques [τ_R, τ_L], N·m.
+    xfrc : ndarray, shape (n_body, 6)
+        View of ``mjData.xfrc_applied``: world-frame force (N) and torque (N·m) per body.
+    """
+
+    kind: int
+    step_fn: int
+    model: int
+    data: int
+    substeps: int
+    twist_source: int
+    body: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    xfrc: np.ndarray
+
+
+def ideal_plant() -> Plant:
+    """The record of the ideal plant (its arrays are unused placeholders)."""
+    return Plant(PLANT_IDEAL, 0, 0, 0, 1, TWIST_CHASSIS, 0, np.zeros(9), np.zeros(8),
+                 np.zeros(2), np.zeros((1, 6)))

@@ -71,6 +71,10 @@ class StabilityWarning(UserWarning):
     """The chosen gains fall outside what the report's stability argument covers."""
 
 
+class PlantWarning(UserWarning):
+    """The physics robot cannot have the requested mass or yaw inertia."""
+
+
 _CONFIG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
@@ -551,6 +555,59 @@ class SimConfig(BaseModel):
         return round(self.duration / self.dt)
 
 
+class PlantConfig(BaseModel):
+    """What the controller drives: the ideal model or a MuJoCo rigid-body robot.
+
+    The MuJoCo robot is generated from ``[robot]``: a chassis, two wheels of radius r on
+    hinge joints at ±l with torque motors, and a sliding caster in front of and behind the
+    axle, on a plane.  Its effective mass and yaw inertia match ``robot.mass`` and
+    ``robot.inertia`` where the wheels allow (see docs/theory.md §8).
+    """
+
+    model_config = _CONFIG
+
+    kind: Literal["ideal", "mujoco"] = Field(
+        "ideal",
+        description='ideal: the model of eqs. (26)-(32) corrected; mujoco: a MuJoCo robot '
+        '(pip install "neurotrack[physics]")',
+    )
+    substeps: int = Field(
+        10, ge=1, le=1000, description="MuJoCo physics steps per control step (sim.dt)"
+    )
+    integrator: Literal["implicitfast", "euler", "implicit", "RK4"] = Field(
+        "implicitfast", description="MuJoCo integrator"
+    )
+    wheel_friction: float = Field(
+        1.0, ge=0, description="sliding friction coefficient between the wheels and the floor"
+    )
+    wheel_rolling_friction: float = Field(
+        0.0, ge=0, description="rolling friction of the wheels, m (MuJoCo's rolling coefficient)"
+    )
+    caster_friction: float = Field(
+        0.02, ge=0,
+        description="sliding friction coefficient of the two casters on the floor (their drag)",
+    )
+    wheel_damping: float = Field(
+        0.0, ge=0, description="viscous friction of each wheel axle, N·m·s/rad"
+    )
+    wheel_mass: float | None = Field(
+        None, gt=0,
+        description="mass of each wheel, kg; unset: 2 % of robot.mass, at most what keeps "
+        "the wheels below a quarter of robot.inertia",
+    )
+    wheel_width: float | None = Field(
+        None, gt=0, description="width of each wheel, m; unset: 0.2 robot.wheel_radius"
+    )
+    caster_radius: float | None = Field(
+        None, gt=0, description="radius of each caster sphere, m; unset: 0.25 robot.wheel_radius"
+    )
+    twist_source: Literal["chassis", "odometry"] = Field(
+        "chassis",
+        description="true [v, ω] the velocity sensor reads: the chassis' velocity, or wheel "
+        "odometry r(φ̇_R ± φ̇_L)/(2, 2l)",
+    )
+
+
 class MetricsConfig(BaseModel):
     """Settings of the metrics computed after a run."""
 
@@ -590,6 +647,7 @@ class Scenario(BaseModel):
         default_factory=DisturbanceConfig, description="external disturbance"
     )
     sim: SimConfig = Field(default_factory=SimConfig, description="loop settings")
+    plant: PlantConfig = Field(default_factory=PlantConfig, description="the plant driven")
     metrics: MetricsConfig = Field(default_factory=MetricsConfig, description="metric settings")
 
     @field_validator("name")
@@ -606,6 +664,7 @@ class Scenario(BaseModel):
             *self._kinematic_reads_the_truth(),
             *self._rates_fit_the_step(),
             *self._latencies_fit_the_run(),
+            *self._physics_fits_the_robot(),
         ]
         if problems:
             raise ValidationError.from_exception_data(
@@ -619,6 +678,12 @@ class Scenario(BaseModel):
                     for key, text, value in problems
                 ],
             )
+        if self.plant.kind == "mujoco":
+            from neurotrack.plants.mujoco import mass_properties
+
+            mass = mass_properties(self.robot, self.plant)
+            if not mass.matched:
+                warnings.warn(mass.describe(), PlantWarning, stacklevel=2)
         return self
 
     def _kinematic_reads_the_truth(self) -> list[_Problem]:
@@ -657,6 +722,34 @@ class Scenario(BaseModel):
             for key in ("twist_latency", "pose_latency")
             if getattr(self.sensors, key) >= self.n_steps
         ]
+
+    def _physics_fits_the_robot(self) -> list[_Problem]:
+        if self.plant.kind != "mujoco":
+            return []
+        problems = []
+        if self.sim.mode != "dynamic":
+            problems.append(_Problem(
+                "plant.kind",
+                'the MuJoCo plant is driven by wheel torques; set sim.mode = "dynamic" (got '
+                f"sim.mode = {_fmt(self.sim.mode)})",
+                self.plant.kind,
+            ))
+        r, l = self.robot.wheel_radius, self.robot.half_track
+        width = self.plant.wheel_width if self.plant.wheel_width is not None else 0.2 * r
+        if width >= l:
+            problems.append(_Problem(
+                "plant.wheel_width",
+                f"must be < robot.half_track ({_fmt(l)} m), so the wheels do not overlap",
+                width,
+            ))
+        caster = self.plant.caster_radius if self.plant.caster_radius is not None else 0.25 * r
+        if caster >= r:
+            problems.append(_Problem(
+                "plant.caster_radius",
+                f"must be < robot.wheel_radius ({_fmt(r)} m): the casters hang below the axle",
+                caster,
+            ))
+        return problems
 
     @property
     def n_steps(self) -> int:

@@ -33,6 +33,7 @@ from neurotrack.estimation.kalman import identity_update, kf_predict, kf_update
 from neurotrack.estimation.pose_model import ANGLE, input_noise_cov
 from neurotrack.estimation.unscented import sigma_weights, ukf_predict, ukf_update
 from neurotrack.model import dynamics_rhs, saturate_torques, unicycle_rates
+from neurotrack.plants.mujoco import chassis_state, mujoco_advance
 from neurotrack.params import (
     BIOINSPIRED,
     CONVENTIONAL,
@@ -45,6 +46,7 @@ from neurotrack.params import (
     EULER,
     KINEMATIC,
     ORACLE,
+    PLANT_MUJOCO,
     RK4,
     UKF,
     VEL_KF,
@@ -54,6 +56,7 @@ from neurotrack.params import (
     Gains,
     Robot,
     Sim,
+    ideal_plant,
 )
 from neurotrack.reference import reference_from_config, reference_state
 from neurotrack.result import COLUMNS, Result
@@ -238,13 +241,15 @@ def pose_nees(x, y, theta, mean, cov):
 
 @njit(cache=True)
 def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, draws,
-             z0, log):
+             z0, plant, log):
     """The closed-loop time loop; fills ``log`` row by row.
 
     Per step k: predict the filters from k-1 (KF with the applied torque, pose filter with
     the KF's posterior [v̂, ω̂] at k-1), update them with the readings that arrive at k,
     run the controller on the estimates, log, and advance the plant with the torque and
-    the step's process noise held.
+    the step's process noise held.  The plant is the ideal model (integrated by
+    :func:`integrate_step`) or a MuJoCo robot (:func:`neurotrack.plants.mujoco.mujoco_advance`);
+    everything else is the same code for both.
 
     Parameters
     ----------
@@ -257,6 +262,8 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
         The run's random numbers, one row per step.
     z0 : tuple of 6 float
         Initial (x, y, θ, v, ω, v_s).
+    plant : Plant
+        The plant to advance (``neurotrack.params.ideal_plant()`` for the model).
     log : ndarray, shape (n_steps + 1, N_COLUMNS)
         Output, columns as ``neurotrack.result.COLUMNS``; row k is t_k = k·dt.
 
@@ -277,6 +284,8 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
     pose_q_floor, pose_r, pose_q_input = est.pose_q, est.pose_r, est.pose_q_input
     draw_twist, draw_twist_f = draws.twist, draws.twist_faults
     draw_pose, draw_pose_f, draw_process = draws.pose, draws.pose_faults, draws.process
+    physics = plant.kind == PLANT_MUJOCO
+    p_qpos, p_qvel, p_ctrl, p_xfrc = plant.qpos, plant.qvel, plant.ctrl, plant.xfrc
     pose_hat, twist_hat = initial_estimate(est, draws.initial)
     pose_cov = est.pose_cov0.copy()
     twist_cov = est.twist_cov0.copy()
@@ -414,8 +423,13 @@ def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel
             break
         a_v = accel_std[0] * draw_process[k, 0]
         a_w = accel_std[1] * draw_process[k, 1]
-        z = integrate_step(sim.integrator, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains, ref,
-                           dist, sim.mode)
+        if physics:
+            x, y, th, v, w = mujoco_advance(plant, p_qpos, p_qvel, p_ctrl, p_xfrc, t, dt, tau_r,
+                                            tau_l, a_v, a_w, robot, dist)
+            z = (x, y, th, v, w, v_s)
+        else:
+            z = integrate_step(sim.integrator, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains,
+                               ref, dist, sim.mode)
         if sim.mode == DYNAMIC:
             v_s = shunting_step(v_s, e_d, dt, gains.a1, gains.b1, gains.d1) if bio else 0.0
         else:
@@ -560,7 +574,7 @@ def estimator_inputs(scenario, robot: Robot):
     return est, twist, pose, accel
 
 
-def kernel_inputs(scenario, draw: bool = True):
+def kernel_inputs(scenario, draw: bool = True, physics=None):
     """Translate a validated scenario into the compiled loop's arguments.
 
     Parameters
@@ -569,12 +583,20 @@ def kernel_inputs(scenario, draw: bool = True):
     draw : bool
         Draw the run's random numbers from ``sim.seed`` (a batch draws its own per robot
         inside the compiled loop; the slot is then ``None``).
+    physics : neurotrack.plants.mujoco.PhysicsPlant, optional
+        The built MuJoCo robot, needed when ``plant.kind = "mujoco"``.  The caller holds
+        it for as long as the loop runs: the loop reaches its model and data by address.
 
     Returns
     -------
     tuple
         The arguments of :func:`run_loop` but the log: (robot, gains, ref, dist, sim,
-        est, twist_sensor, pose_sensor, accel_std, draws, z0).
+        est, twist_sensor, pose_sensor, accel_std, draws, z0, plant).
+
+    Raises
+    ------
+    ValueError
+        A MuJoCo scenario without ``physics``.
     """
     rb, ct, ds, sm = scenario.robot, scenario.controller, scenario.disturbance, scenario.sim
     limit = np.inf if rb.torque_limit is None else float(rb.torque_limit)
@@ -589,10 +611,20 @@ def kernel_inputs(scenario, draw: bool = True):
     draws = draw_noise(noise_generators(int(sm.seed)), sim.n_steps + 1) if draw else None
     est, twist, pose, accel = estimator_inputs(scenario, robot)
     pose0, twist0 = scenario.initial.pose, scenario.initial.twist
-    z0 = (float(pose0[0]), float(pose0[1]), float(wrap_angle(float(pose0[2]))),
-          float(twist0[0]), float(twist0[1]), 0.0)
+    if scenario.plant.kind == "mujoco":
+        if physics is None:
+            raise ValueError('plant.kind = "mujoco": pass the built robot, '
+                             "physics=neurotrack.plants.mujoco.build_plant(scenario)")
+        plant = physics.record
+        x, y, th, v, w = chassis_state(plant.qpos, plant.qvel, plant.twist_source,
+                                       robot.wheel_radius, robot.half_track)
+        z0 = (float(x), float(y), float(wrap_angle(th)), float(v), float(w), 0.0)
+    else:
+        plant = ideal_plant()
+        z0 = (float(pose0[0]), float(pose0[1]), float(wrap_angle(float(pose0[2]))),
+              float(twist0[0]), float(twist0[1]), 0.0)
     return (robot, gains, reference_from_config(scenario.reference), dist, sim, est, twist,
-            pose, accel, draws, z0)
+            pose, accel, draws, z0, plant)
 
 
 def simulate(scenario) -> Result:
@@ -614,10 +646,19 @@ def simulate(scenario) -> Result:
         If the state becomes non-finite (the loop diverged: gains too high for
         ``sim.dt``, or a torque limit too low to hold the robot).
     """
-    args = kernel_inputs(scenario)
+    physics = None
+    if scenario.plant.kind == "mujoco":
+        from neurotrack.plants.mujoco import build_plant
+
+        physics = build_plant(scenario)
+    args = kernel_inputs(scenario, physics=physics)
     n_rows = args[4].n_steps + 1
     log = np.full((n_rows, N_COLUMNS), np.nan)
     rows = run_loop(*args, log)
+    if physics is not None and physics.unstable():
+        raise SimulationError(
+            "the MuJoCo simulation became unstable (non-finite acceleration); try a larger "
+            "plant.substeps, smaller controller gains or a torque limit")
     if rows < n_rows:
         raise SimulationError(
             f"the simulation diverged (non-finite state) at t = {rows * args[4].dt:.6g} s; "
