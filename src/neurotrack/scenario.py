@@ -601,6 +601,12 @@ class PlantConfig(BaseModel):
     caster_radius: float | None = Field(
         None, gt=0, description="radius of each caster sphere, m; unset: 0.25 robot.wheel_radius"
     )
+    caster_offset: float | None = Field(
+        None, gt=0,
+        description="distance of the front and rear casters from the wheel axle, m; unset: "
+        "1.5 robot.wheel_radius. Accelerating moves (τ_R + τ_L)/caster_offset of the "
+        "weight onto a caster; more than the whole weight tips the robot over",
+    )
     twist_source: Literal["chassis", "odometry"] = Field(
         "chassis",
         description="true [v, ω] the velocity sensor reads: the chassis' velocity, or wheel "

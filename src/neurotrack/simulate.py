@@ -659,6 +659,12 @@ def simulate(scenario) -> Result:
         raise SimulationError(
             "the MuJoCo simulation became unstable (non-finite acceleration); try a larger "
             "plant.substeps, smaller controller gains or a torque limit")
+    if rows < n_rows and physics is not None and physics.tipped():
+        raise SimulationError(
+            f"the MuJoCo robot tipped over (chassis tilted past 60°) at t = "
+            f"{rows * args[4].dt:.6g} s: the wheel torques lifted it about the axle or the "
+            "turn was too fast for its track; try robot.torque_limit, a longer "
+            "plant.caster_offset or gentler gains")
     if rows < n_rows:
         raise SimulationError(
             f"the simulation diverged (non-finite state) at t = {rows * args[4].dt:.6g} s; "

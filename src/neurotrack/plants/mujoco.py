@@ -43,6 +43,10 @@ WHEEL_MASS_SHARE = 0.02
 WHEEL_INERTIA_SHARE = 0.25
 """Largest share of ``robot.inertia`` the default wheel mass may take."""
 
+TIP_COSINE = 0.5
+"""The robot has tipped over when its chassis' up axis is more than 60° from the vertical
+(cosine below this): the loop then stops, as for a non-finite state."""
+
 CASTER_CLEARANCE = 0.01
 """Gap between each caster and the floor at rest, as a share of the wheel radius.
 
@@ -127,6 +131,13 @@ def caster_radius(robot_cfg, plant_cfg) -> float:
     if plant_cfg.caster_radius is not None:
         return float(plant_cfg.caster_radius)
     return 0.25 * float(robot_cfg.wheel_radius)
+
+
+def caster_offset(robot_cfg, plant_cfg) -> float:
+    """Distance of each caster from the axle, m: ``plant.caster_offset`` or 1.5 r."""
+    if plant_cfg.caster_offset is not None:
+        return float(plant_cfg.caster_offset)
+    return 1.5 * float(robot_cfg.wheel_radius)
 
 
 def mass_properties(robot_cfg, plant_cfg) -> MassProperties:
@@ -225,11 +236,11 @@ def robot_mjcf(robot_cfg, plant_cfg, timestep: float, path_xy: np.ndarray | None
     mp = mass_properties(robot_cfg, plant_cfg)
     w = wheel_width(robot_cfg, plant_cfg)
     rc = caster_radius(robot_cfg, plant_cfg)
-    # The chassis box is drawn only; it spans the axle and stops short of the wheels.
-    half_x = 0.6 * l
+    caster_x = caster_offset(robot_cfg, plant_cfg)
+    # The chassis box is drawn only; it spans the casters and stops short of the wheels.
+    half_x = caster_x + rc
     half_y = max(l - 0.5 * w - 0.05 * l, 0.1 * l)
     half_z = 0.15 * r
-    caster_x = 0.8 * half_x
     caster_z = -(r - rc) + CASTER_CLEARANCE * r
     i_c = mp.chassis_inertia
     # Roll and pitch inertia equal the yaw inertia: any value with I_xx + I_yy >= I_zz is
@@ -263,7 +274,10 @@ def robot_mjcf(robot_cfg, plant_cfg, timestep: float, path_xy: np.ndarray | None
         for name, sign in (("front", 1.0), ("rear", -1.0)))
     return f"""<mujoco model="neurotrack_differential_drive">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="{_f(timestep)}" integrator="{plant_cfg.integrator}" gravity="0 0 {_f(-GRAVITY)}"/>
+  <!-- Elliptic friction cones with impratio 10 make friction stiffer than the normal
+       contact: a wheel under traction creeps 0.1 % instead of 0.8 % of its speed. -->
+  <option timestep="{_f(timestep)}" integrator="{plant_cfg.integrator}" gravity="0 0 {_f(-GRAVITY)}"
+          cone="elliptic" impratio="10"/>
   <size memory="4M"/>
   <visual>
     <global offwidth="1280" offheight="960"/>
@@ -338,6 +352,11 @@ class PhysicsPlant:
     data: object
     record: Plant
     mass: MassProperties
+
+    def tipped(self) -> bool:
+        """Whether the chassis' up axis is more than 60° from the vertical now."""
+        qx, qy = self.data.qpos[4], self.data.qpos[5]
+        return 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COSINE
 
     def unstable(self) -> bool:
         """Whether MuJoCo met a non-finite acceleration (it then resets the state)."""
@@ -493,7 +512,8 @@ def mujoco_advance(plant, qpos, qvel, ctrl, xfrc, t, dt, tau_r, tau_l, a_v, a_w,
     Returns
     -------
     tuple of 5 float
-        The truth at t + dt, see :func:`chassis_state`.
+        The truth at t + dt, see :func:`chassis_state`; NaN if the robot has tipped over
+        (:data:`TIP_COSINE`).
     """
     ctrl[0] = tau_r
     ctrl[1] = tau_l
@@ -509,4 +529,7 @@ def mujoco_advance(plant, qpos, qvel, ctrl, xfrc, t, dt, tau_r, tau_l, a_v, a_w,
         xfrc[b, 1] = f * math.sin(theta)
         xfrc[b, 5] = robot.inertia * a_w - moment
         call_pp(plant.step_fn, plant.model, plant.data)
+    qx, qy = qpos[4], qpos[5]
+    if 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COSINE:
+        return math.nan, math.nan, math.nan, math.nan, math.nan
     return chassis_state(qpos, qvel, plant.twist_source, robot.wheel_radius, robot.half_track)
