@@ -1,7 +1,7 @@
 """The MuJoCo plant: open-loop physics against the corrected model, the closed loop on it,
 determinism, and the checks around it.
 
-Open-loop bounds (documented in docs/theory.md §8):
+Open-loop bounds (documented in docs/theory.md §10):
 
 - equal torques: lateral drift below 1e-6 m and heading change below 1e-6 rad over 2 s;
 - opposite torques: the centre moves less than 1e-6 m over 1 s;

@@ -561,7 +561,7 @@ class PlantConfig(BaseModel):
     The MuJoCo robot is generated from ``[robot]``: a chassis, two wheels of radius r on
     hinge joints at ±l with torque motors, and a sliding caster in front of and behind the
     axle, on a plane.  Its effective mass and yaw inertia match ``robot.mass`` and
-    ``robot.inertia`` where the wheels allow (see docs/theory.md §8).
+    ``robot.inertia`` where the wheels allow (see docs/theory.md §10).
     """
 
     model_config = _CONFIG
