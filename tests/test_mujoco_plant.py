@@ -162,6 +162,19 @@ def test_closed_loop_on_mujoco_tracks_like_the_ideal_plant(report_pair):
     assert not np.array_equal(ideal["x"], physics["x"])
 
 
+def test_filters_are_as_consistent_on_physics_without_caster_drag(report_pair):
+    """The filters' models are the ideal plant's; with the casters' drag off, the physics
+    robot obeys them as well (start-up NEES within 20 %), and with it on, the start-up
+    NEES grows: the drag is the one model error the physics adds (docs/theory.md §10)."""
+    ideal, _ = report_pair
+    first = ideal["t"] < 5.0
+    reference = np.nanmean(ideal["nees"][first])
+    no_drag = simulate(load_scenario("mujoco_report", overrides={"plant.caster_friction": 0.0}))
+    assert np.nanmean(no_drag["nees"][first]) == pytest.approx(reference, rel=0.2)
+    drag = simulate(load_scenario("mujoco_report"))
+    assert np.nanmean(drag["nees"][first]) > 5 * reference
+
+
 def test_velocity_jump_keeps_its_sign_on_mujoco():
     """With torques the wheels' traction can hold (15 N·m a wheel; μ N ≈ 40 N at r = 1 m),
     both laws track on the physics robot, and the bioinspired start-up jump stays far
