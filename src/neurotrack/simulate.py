@@ -6,6 +6,9 @@ Data flow of one control step at t_k = k·dt (report equation numbers in bracket
     49-51) → command rate from (34) and (51) → torque law (55, 56) → saturation →
     plant step (26, 28) with the torque held over [t_k, t_k+1) → neuron step (51).
 
+The plant step is the ideal model integrated here, or a MuJoCo robot stepped from inside
+the same loop (``neurotrack.plants.mujoco``).
+
 The controller only reads the estimate seam (``x_hat …``); with the oracle estimator it is
 the true state.  In the kinematic mode the plant is the unicycle (26) driven by v = v_r,
 ω = ω_r at every integrator stage: the continuous closed loop of the stability argument
@@ -644,7 +647,10 @@ def simulate(scenario) -> Result:
     ------
     SimulationError
         If the state becomes non-finite (the loop diverged: gains too high for
-        ``sim.dt``, or a torque limit too low to hold the robot).
+        ``sim.dt``, or a torque limit too low to hold the robot); on the MuJoCo plant also
+        if the robot tips over or MuJoCo meets a non-finite acceleration.
+    ImportError
+        ``plant.kind = "mujoco"`` without the ``mujoco`` package.
     """
     physics = None
     if scenario.plant.kind == "mujoco":
