@@ -15,6 +15,7 @@ import signal
 import threading
 import warnings
 from collections.abc import Sequence
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -192,6 +193,13 @@ def plot(
     typer.echo(f"{len(paths)} figures written to {run_dir / 'figures'}", err=True)
 
 
+class Engine(str, Enum):
+    """What draws the frames of `neurotrack animate`."""
+
+    matplotlib = "matplotlib"
+    mujoco = "mujoco"
+
+
 @app.command()
 def animate(
     run_dir: Annotated[Path, typer.Argument(help="A directory written by `neurotrack run`.")],
@@ -200,16 +208,40 @@ def animate(
     fps: Annotated[int, typer.Option("--fps", min=1, max=60, help="Frames per second.")] = 20,
     frames: Annotated[int, typer.Option("--frames", min=2, max=2000,
                                         help="Largest number of frames.")] = 200,
+    engine: Annotated[Engine, typer.Option(
+        "--engine", help="matplotlib: plan view with the estimate and its uncertainty; "
+                         "mujoco: the run replayed in the MuJoCo scene, rendered offscreen "
+                         "(needs the physics extra; on Linux MUJOCO_GL=egl if unset)."
+    )] = Engine.matplotlib,
+    width: Annotated[Optional[int], typer.Option(
+        "--width", min=16, help="Frame width in pixels, --engine mujoco only (default 640).")
+    ] = None,
+    height: Annotated[Optional[int], typer.Option(
+        "--height", min=16, help="Frame height in pixels, --engine mujoco only (default 480).")
+    ] = None,
 ) -> None:
-    """Animate a saved run: the robot, the reference, the estimate and its uncertainty."""
+    """Animate a saved run: a plan view of the robot, the reference, the estimate and its
+    uncertainty, or with --engine mujoco the run replayed in the MuJoCo scene."""
     if out.suffix.lower() not in (".gif", ".mp4"):
         raise _fail(f"--out {out}: the file must end in .gif or .mp4", 2)
+    if engine is Engine.matplotlib and (width is not None or height is not None):
+        raise _fail("--width and --height apply to --engine mujoco only (the matplotlib "
+                    "frames have a fixed size)", 2)
     result = _load_run(run_dir)
-    from neurotrack.animation import animate as draw
+    if engine is Engine.mujoco:
+        from neurotrack.render import DEFAULT_HEIGHT, DEFAULT_WIDTH, RenderError
+        from neurotrack.render import animate as draw
 
+        size = {"width": width or DEFAULT_WIDTH, "height": height or DEFAULT_HEIGHT}
+        errors: tuple[type[Exception], ...] = (ValueError, ImportError, RenderError)
+    else:
+        from neurotrack.animation import animate as draw
+
+        size = {}
+        errors = (ValueError,)
     try:
-        n = draw(result, out, fps=fps, max_frames=frames)
-    except ValueError as exc:
+        n = draw(result, out, fps=fps, max_frames=frames, **size)
+    except errors as exc:
         raise _fail(str(exc), 2) from None
     typer.echo(f"{n} frames written to {out}", err=True)
 
