@@ -184,12 +184,7 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
     robot, gains, ref, dist, sim, est, tw, po, accel, _, z0, plant = kernel_inputs(
         scenario, draw=False)
     n = seeds.size
-    k = int(keep_every or 0)
-    n_kept = (sim.n_steps // k + 1) if k else 0
-    metrics = np.empty((n, N_METRICS))
-    diverged = np.zeros(n, dtype=np.bool_)
-    position_error = np.empty((n, n_kept))
-    nees = np.empty((n, n_kept))
+    k, metrics, diverged, position_error, nees = _outputs(scenario, n, keep_every)
     v0, w0 = scenario.initial.twist
     shared = (robot, gains, ref, dist, sim, est, tw, po, accel)
     tail = (z0, plant, float(v0), float(w0), float(scenario.metrics.settling_tolerance), k)
@@ -208,9 +203,18 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
                       position_error[lo:hi], nees[lo:hi])
     finally:
         set_num_threads(previous)
-    t = np.arange(n_kept) * k * sim.dt if k else None
+    t = np.arange(position_error.shape[1]) * k * sim.dt if k else None
     return BatchResult(scenario, seeds, metrics, diverged, t,
                        position_error if k else None, nees if k else None)
+
+
+def _outputs(scenario, n: int, keep_every: int | None):
+    """(k, metrics, diverged, position_error, nees): a batch's output arrays for n runs,
+    keeping every k-th row (k = 0: none kept)."""
+    k = int(keep_every or 0)
+    n_kept = (scenario.n_steps // k + 1) if k else 0
+    return (k, np.empty((n, N_METRICS)), np.zeros(n, dtype=np.bool_),
+            np.empty((n, n_kept)), np.empty((n, n_kept)))
 
 
 def _batch_one_by_one(scenario, seeds, keep_every) -> BatchResult:
@@ -220,13 +224,8 @@ def _batch_one_by_one(scenario, seeds, keep_every) -> BatchResult:
     their single runs by construction; they run one after another (MuJoCo is stepped from
     the compiled loop, one model per run).
     """
-    n = seeds.size
-    k = int(keep_every or 0)
-    n_kept = (scenario.n_steps // k + 1) if k else 0
-    metrics = np.empty((n, N_METRICS))
-    diverged = np.zeros(n, dtype=np.bool_)
-    position_error = np.empty((n, n_kept))
-    nees = np.empty((n, n_kept))
+    k, metrics, diverged, position_error, nees = _outputs(scenario, seeds.size, keep_every)
+    n_kept = position_error.shape[1]
     v0, w0 = scenario.initial.twist
     tolerance = float(scenario.metrics.settling_tolerance)
     for i, seed in enumerate(seeds):
