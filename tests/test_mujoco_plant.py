@@ -11,6 +11,7 @@ Open-loop bounds (documented in docs/theory.md §10):
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 
@@ -251,6 +252,22 @@ def test_cli_compare_plants(tmp_path):
     assert (out / "ideal").is_dir() and (out / "mujoco").is_dir()
     mujoco_run = (out / "mujoco" / "scenario.toml").read_text()
     assert 'kind = "mujoco"' in mujoco_run
+
+
+def test_a_mujoco_run_directory_holds_its_robot(tmp_path):
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["run", "mujoco_report", "--set", "sim.duration=1",
+                              "--no-plots", "--quiet", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    model = mujoco.MjModel.from_xml_path(str(out / "robot.xml"))
+    mass = json.loads((out / "plant.json").read_text())
+    assert mass["matched"] is True
+    assert model.body_mass.sum() == pytest.approx(mass["chassis_mass"] + 2 * mass["wheel_mass"])
+    assert model.opt.timestep == pytest.approx(0.01 / 10)
+    ideal = tmp_path / "ideal"
+    assert runner.invoke(app, ["run", "report", "--set", "sim.duration=1", "--no-plots",
+                               "--quiet", "--out", str(ideal)]).exit_code == 0
+    assert not (ideal / "robot.xml").exists() and not (ideal / "plant.json").exists()
 
 
 def test_cli_without_mujoco_says_how_to_install(monkeypatch):

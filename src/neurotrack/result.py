@@ -211,6 +211,15 @@ def write_run_files(result: Result, directory: Path, figures: bool = False) -> N
     np.savetxt(directory / "timeseries.csv", result.data, delimiter=",", fmt="%.17g",
                header=",".join(COLUMNS), comments="")
     (directory / "scenario.toml").write_text(scenario_to_toml(result.scenario))
+    scenario = result.scenario
+    if scenario.plant.kind == "mujoco":
+        from neurotrack.plants.mujoco import mass_properties, robot_mjcf
+
+        # The robot the run drove, to open in MuJoCo's own viewer, and how its mass split.
+        step = float(scenario.sim.dt) / int(scenario.plant.substeps)
+        (directory / "robot.xml").write_text(robot_mjcf(scenario.robot, scenario.plant, step))
+        mass = mass_properties(scenario.robot, scenario.plant).to_dict()
+        (directory / "plant.json").write_text(json.dumps(mass, indent=2) + "\n")
     if figures:
         from neurotrack.plots import save_figures
 
@@ -220,6 +229,10 @@ def write_run_files(result: Result, directory: Path, figures: bool = False) -> N
 
 def write_run(result: Result, out_dir: str | os.PathLike, figures: bool = False) -> Path:
     """Write ``metrics.json``, ``timeseries.csv`` and ``scenario.toml`` into ``out_dir``.
+
+    A run on the MuJoCo plant also gets ``robot.xml``, the MJCF of the robot it drove
+    (``python -m mujoco.viewer --mjcf robot.xml`` opens it), and ``plant.json``, its
+    :class:`neurotrack.plants.mujoco.MassProperties`.
 
     All files are written into a temporary directory that then replaces ``out_dir`` in
     one rename (:func:`atomic_directory`).
