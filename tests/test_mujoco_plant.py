@@ -18,6 +18,8 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from neurotrack import PlantWarning, ScenarioError, SimulationError, load_scenario, simulate
@@ -92,6 +94,27 @@ def test_torque_step_accelerates_as_the_corrected_model(drag, tolerance):
     w = drive(plant, robot, (0.5, -0.5), 0.5)[:, 4]
     expected_w = rb.half_track * (0.5 + 0.5) / (rb.inertia * rb.wheel_radius)
     assert slope(t, w) == pytest.approx(expected_w, rel=tolerance)
+
+
+@settings(max_examples=25, deadline=None)
+@given(tau_r=st.floats(-10.0, 10.0), tau_l=st.floats(-10.0, 10.0),
+       mass=st.floats(2.0, 50.0), inertia=st.floats(0.2, 5.0))
+def test_any_torque_pair_within_traction_follows_the_corrected_model(tau_r, tau_l, mass,
+                                                                     inertia):
+    """For torques the wheels' load can hold, both rates of (31)-(32) hold at once, up to
+    a yaw rate of 2 rad/s (faster spins side-slip the chassis: docs/theory.md §10)."""
+    assume(abs(tau_r) + abs(tau_l) > 0.5)
+    assume(abs(tau_r - tau_l) / inertia * 0.3 < 2.0)
+    assume(abs(tau_r + tau_l) < 0.3 * mass * 9.81 * 1.5)  # far from lifting onto a caster
+    assume(max(abs(tau_r), abs(tau_l)) < 0.3 * mass * 9.81 / 2)  # within wheel traction
+    scenario, plant, robot = open_loop({"plant.caster_friction": 0.0, "robot.mass": mass,
+                                        "robot.inertia": inertia})
+    states = drive(plant, robot, (tau_r, tau_l), 0.3)
+    t = DT * np.arange(1, 31)
+    scale_v = (abs(tau_r) + abs(tau_l)) / mass
+    scale_w = (abs(tau_r) + abs(tau_l)) / inertia
+    assert abs(slope(t, states[:, 3]) - (tau_r + tau_l) / mass) < 0.02 * scale_v
+    assert abs(slope(t, states[:, 4]) - (tau_r - tau_l) / inertia) < 0.02 * scale_w
 
 
 def test_mass_split_keeps_the_total_mass_and_is_reported_when_impossible():
