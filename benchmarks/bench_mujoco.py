@@ -7,6 +7,8 @@ bioinspired + torque law, noise drawn every step) through the same compiled loop
 MuJoCo plant steps its physics from inside it (``mj_step`` called by address), at
 ``plant.substeps`` physics steps per control step.  The rate counts control steps of the
 loop alone: building the MuJoCo model and settling the robot is timed apart.  Best of 3.
+Last, a Monte Carlo batch of 30 s runs on the MuJoCo plant (``simulate_batch``), whose runs
+go side by side in threads, with everything counted.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from bench_core import cpu_model
 from neurotrack import load_scenario
+from neurotrack.batch import simulate_batch
 from neurotrack.plants.mujoco import build_plant
 from neurotrack.simulate import N_COLUMNS, kernel_inputs, run_loop
 
@@ -47,6 +50,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=300.0,
                         help="simulated time per run, s (dt = 0.01 s)")
+    parser.add_argument("--runs", type=int, default=40, help="runs of the Monte Carlo batch")
     args = parser.parse_args()
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, {platform.machine()}; "
           f"python {platform.python_version()}, mujoco {mujoco.__version__}")
@@ -57,6 +61,15 @@ def main() -> None:
         value, build = rate("mujoco_report", args.seconds, {"plant.substeps": substeps})
         label = f"mujoco, {substeps} physics steps per control step"
         print(f"{label:<44}{value:>16.3e}{build:>10.3f}")
+    scenario = load_scenario("mujoco_report")
+    simulate_batch(scenario, n_runs=2)
+    for threads in (1, 2):
+        t0 = time.perf_counter()
+        simulate_batch(scenario, n_runs=args.runs, threads=threads)
+        wall = time.perf_counter() - t0
+        label = f"mujoco batch, {args.runs} runs, {threads} thread(s)"
+        print(f"{label:<44}{args.runs * scenario.n_steps / wall:>16.3e}{'-':>10}"
+              f"   ({wall:.2f} s)")
 
 
 if __name__ == "__main__":

@@ -235,10 +235,11 @@ def test_same_seed_same_result_on_mujoco():
     assert not np.array_equal(a["x"], c["x"])
 
 
-def test_batch_on_mujoco_equals_its_single_runs():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batch_on_mujoco_equals_its_single_runs(threads):
     scenario = load_scenario("mujoco_report", overrides={"sim.duration": 2.0})
-    batch = simulate_batch(scenario, seeds=[3, 4], keep_every=50)
-    for i, seed in enumerate((3, 4)):
+    batch = simulate_batch(scenario, seeds=[3, 4, 5], keep_every=50, threads=threads)
+    for i, seed in enumerate((3, 4, 5)):
         single = simulate(load_scenario("mujoco_report", overrides={"sim.duration": 2.0,
                                                                    "sim.seed": seed}))
         m = single.metrics()

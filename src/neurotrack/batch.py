@@ -180,7 +180,7 @@ def simulate_batch(scenario, seeds: Sequence[int] | None = None, n_runs: int | N
     if overrides is not None:
         return _batch_with_overrides(scenario, seeds, keep_every, threads, list(overrides))
     if scenario.plant.kind != "ideal":
-        return _batch_one_by_one(scenario, seeds, keep_every)
+        return _batch_one_by_one(scenario, seeds, keep_every, threads)
     robot, gains, ref, dist, sim, est, tw, po, accel, _, z0, plant = kernel_inputs(
         scenario, draw=False)
     n = seeds.size
@@ -217,31 +217,39 @@ def _outputs(scenario, n: int, keep_every: int | None):
             np.empty((n, n_kept)), np.empty((n, n_kept)))
 
 
-def _batch_one_by_one(scenario, seeds, keep_every) -> BatchResult:
+def _batch_one_by_one(scenario, seeds, keep_every, threads) -> BatchResult:
     """A batch on a plant with state of its own (MuJoCo): one :func:`simulate` per seed.
 
     Each run has its own physics model and data, so the runs are independent and equal
-    their single runs by construction; they run one after another (MuJoCo is stepped from
-    the compiled loop, one model per run).
+    their single runs by construction.  They run side by side in ``threads`` threads
+    (default: numba's thread count): the compiled loop, MuJoCo steps included, releases
+    the GIL.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from numba import get_num_threads
+
     k, metrics, diverged, position_error, nees = _outputs(scenario, seeds.size, keep_every)
-    n_kept = position_error.shape[1]
-    v0, w0 = scenario.initial.twist
-    tolerance = float(scenario.metrics.settling_tolerance)
-    for i, seed in enumerate(seeds):
-        run = with_overrides(scenario, {"sim.seed": int(seed)}, f"seed {int(seed)}")
+    rows = np.arange(position_error.shape[1]) * k
+    v0, w0 = (float(x) for x in scenario.initial.twist)
+    dt, tolerance = float(scenario.sim.dt), float(scenario.metrics.settling_tolerance)
+
+    def run(i: int) -> None:
+        seed = int(seeds[i])
         try:
-            log = simulate(run).data
+            log = simulate(with_overrides(scenario, {"sim.seed": seed}, f"seed {seed}")).data
         except SimulationError:
             diverged[i] = True
             metrics[i] = position_error[i] = nees[i] = np.nan
-            continue
-        metric_vector(log, float(scenario.sim.dt), float(v0), float(w0), tolerance,
-                      metrics[i])
-        rows = np.arange(n_kept) * k
+            return
+        metric_vector(log, dt, v0, w0, tolerance, metrics[i])
         position_error[i] = np.hypot(log[rows, C_ED], log[rows, C_EL])
         nees[i] = log[rows, C_NEES]
-    t = np.arange(n_kept) * k * float(scenario.sim.dt) if k else None
+
+    with ThreadPoolExecutor(max_workers=int(threads or get_num_threads())) as pool:
+        # Each run writes its own rows; list() re-raises any error a run met.
+        list(pool.map(run, range(seeds.size)))
+    t = rows * dt if k else None
     return BatchResult(scenario, seeds, metrics, diverged, t,
                        position_error if k else None, nees if k else None)
 

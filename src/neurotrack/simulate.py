@@ -242,7 +242,8 @@ def pose_nees(x, y, theta, mean, cov):
     return y0 * y0 + y1 * y1 + y2 * y2
 
 
-@njit(cache=True)
+# nogil: runs on the MuJoCo plant, one model each, run side by side in threads.
+@njit(cache=True, nogil=True)
 def run_loop(robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, draws,
              z0, plant, log):
     """The closed-loop time loop; fills ``log`` row by row.
