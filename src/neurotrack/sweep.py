@@ -330,11 +330,17 @@ class _Runner:
                 pool.shutdown(wait=True)
             else:
                 processes = list((getattr(pool, "_processes", None) or {}).values())
+                manager = getattr(pool, "_executor_manager_thread", None)
                 pool.shutdown(wait=False, cancel_futures=True)
                 for p in processes:
                     p.terminate()
                 for p in processes:
                     p.join(5)
+                # The pool's manager thread closes its wake-up pipe as it ends; left
+                # running, it races the interpreter's exit hook, which writes to that
+                # pipe ("Bad file descriptor" traceback after an interrupted sweep).
+                if manager is not None:
+                    manager.join(5)
         if self._client is not None:
             client, self._client = self._client, None
             if exc_type is not None and self._futures:
