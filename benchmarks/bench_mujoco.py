@@ -21,8 +21,8 @@ import time
 
 import mujoco
 import numpy as np
-
 from bench_core import cpu_model
+
 from neurotrack import load_scenario
 from neurotrack.batch import simulate_batch
 from neurotrack.plants.mujoco import build_plant

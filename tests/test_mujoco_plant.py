@@ -26,8 +26,7 @@ from neurotrack import PlantWarning, ScenarioError, SimulationError, load_scenar
 from neurotrack.batch import simulate_batch
 from neurotrack.cli import app
 from neurotrack.compare import compare
-from neurotrack.params import Disturbance, Robot
-from neurotrack.params import DIST_CONSTANT, TWIST_CHASSIS, TWIST_ODOMETRY
+from neurotrack.params import DIST_CONSTANT, TWIST_CHASSIS, TWIST_ODOMETRY, Disturbance, Robot
 from neurotrack.plants.mujoco import (
     build_plant,
     chassis_state,

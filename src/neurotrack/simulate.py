@@ -36,7 +36,6 @@ from neurotrack.estimation.kalman import identity_update, kf_predict, kf_update
 from neurotrack.estimation.pose_model import ANGLE, input_noise_cov
 from neurotrack.estimation.unscented import sigma_weights, ukf_predict, ukf_update
 from neurotrack.model import dynamics_rhs, saturate_torques, unicycle_rates
-from neurotrack.plants.mujoco import chassis_state, mujoco_advance
 from neurotrack.params import (
     BIOINSPIRED,
     CONVENTIONAL,
@@ -61,6 +60,7 @@ from neurotrack.params import (
     Sim,
     ideal_plant,
 )
+from neurotrack.plants.mujoco import chassis_state, mujoco_advance
 from neurotrack.reference import reference_from_config, reference_state
 from neurotrack.result import COLUMNS, Result
 from neurotrack.sensors import SensorParams, draw_noise, noise_generators, sensor_reading

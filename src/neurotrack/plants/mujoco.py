@@ -257,7 +257,8 @@ def robot_mjcf(robot_cfg, plant_cfg, timestep: float, path_xy: np.ndarray | None
     wheels = []
     for side, y in (("right", -l), ("left", l)):
         wheels.append(f"""      <body name="wheel_{side}" pos="0 {_f(y)} 0">
-        <joint name="wheel_{side}" type="hinge" axis="0 1 0" damping="{_f(plant_cfg.wheel_damping)}"/>
+        <joint name="wheel_{side}" type="hinge" axis="0 1 0"
+               damping="{_f(plant_cfg.wheel_damping)}"/>
         <inertial pos="0 0 0" mass="{_f(mp.wheel_mass)}" diaginertia="{wheel_inertia}"/>
         <geom name="wheel_{side}" type="sphere" size="{_f(r)}" group="3" contype="0"
               conaffinity="1" condim="{condim}" friction="{_f(mu)} 0 {_f(roll)}"/>
@@ -297,7 +298,8 @@ def robot_mjcf(robot_cfg, plant_cfg, timestep: float, path_xy: np.ndarray | None
           friction="0 0 0" contype="1" conaffinity="1"/>
 {_path_geoms(path_xy, 0.04 * l)}    <body name="chassis" pos="0 0 {_f(r)}">
       <freejoint name="root"/>
-      <inertial pos="0 0 0" mass="{_f(mp.chassis_mass)}" diaginertia="{_f(i_c)} {_f(i_c)} {_f(i_c)}"/>
+      <inertial pos="0 0 0" mass="{_f(mp.chassis_mass)}"
+                diaginertia="{_f(i_c)} {_f(i_c)} {_f(i_c)}"/>
       <geom name="chassis" type="box" size="{_f(half_x)} {_f(half_y)} {_f(half_z)}"
             contype="0" conaffinity="0" rgba="0.2 0.45 0.75 1"/>
       <geom name="heading" type="box" size="{_f(0.1 * l)} {_f(0.1 * l)} {_f(0.02 * r)}"
