@@ -68,9 +68,10 @@ def _require_physics(scenarios: Sequence[Scenario]) -> None:
     """Refuse, with the install command, a MuJoCo scenario without the MuJoCo package."""
     if any(s.plant.kind == "mujoco" for s in scenarios) \
             and importlib.util.find_spec("mujoco") is None:
-        raise _fail('plant.kind = "mujoco" needs the MuJoCo package; install it with '
-                    'pip install "neurotrack[physics]" (allowed without it: '
-                    'plant.kind = "ideal")', 2)
+        from neurotrack.plants.mujoco import INSTALL
+
+        raise _fail(f'plant.kind = "mujoco" needs the MuJoCo package; install it with '
+                    f'{INSTALL} (allowed without it: plant.kind = "ideal")', 2)
 
 
 def _format_value(value: float | None) -> str:

@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from PIL import Image, ImageDraw, ImageFont
 
 from neurotrack.animation import _writer_for, frame_count
-from neurotrack.plants.mujoco import place, rest_height, robot_mjcf
+from neurotrack.plants.mujoco import INSTALL, place, rest_height, scenario_mjcf
 from neurotrack.plots import evenly_spaced_rows
 from neurotrack.result import atomic_file
 
@@ -49,8 +49,6 @@ MAX_PATH_POINTS = 300
 
 MARGIN = 1.05
 """Free space around the fitted view: the scene fills 1/MARGIN of the frame's half-size."""
-
-INSTALL_HINT = 'pip install "neurotrack[physics]"'
 
 
 class RenderError(RuntimeError):
@@ -91,7 +89,7 @@ def import_mujoco():
     try:
         import mujoco
     except ImportError as exc:
-        raise ImportError(f"--engine mujoco needs the MuJoCo package: {INSTALL_HINT}"
+        raise ImportError(f"--engine mujoco needs the MuJoCo package: {INSTALL}"
                           ) from exc
     except RuntimeError as exc:
         # The only RuntimeError of `import mujoco` is an invalid MUJOCO_GL.
@@ -295,11 +293,10 @@ class Replay:
         mujoco = import_mujoco()
         self._mujoco = mujoco
         scenario = result.scenario
-        robot, plant = scenario.robot, scenario.plant
-        timestep = float(scenario.sim.dt) / int(plant.substeps)
+        robot = scenario.robot
         # Without the path, for the rest height and the robot's size, which the floor and
         # the camera of the drawn model depend on.
-        bare = mujoco.MjModel.from_xml_string(robot_mjcf(robot, plant, timestep))
+        bare = mujoco.MjModel.from_xml_string(scenario_mjcf(scenario))
         max_w, max_h = int(bare.vis.global_.offwidth), int(bare.vis.global_.offheight)
         width, height = int(width), int(height)
         if not (1 <= width <= max_w and 1 <= height <= max_h):
@@ -333,7 +330,7 @@ class Replay:
                                 float(bare.vis.global_.fovy), width / height)
         floor_size = 1.1 * float(np.abs(np.concatenate([ground.ravel(), lo, hi])).max())
         self.model = mujoco.MjModel.from_xml_string(
-            robot_mjcf(robot, plant, timestep, path_xy=path, floor_size=floor_size))
+            scenario_mjcf(scenario, path_xy=path, floor_size=floor_size))
         self.data = mujoco.MjData(self.model)
         self._qpos_right = int(self.model.joint("wheel_right").qposadr[0])
         self._qpos_left = int(self.model.joint("wheel_left").qposadr[0])

@@ -213,11 +213,10 @@ def write_run_files(result: Result, directory: Path, figures: bool = False) -> N
     (directory / "scenario.toml").write_text(scenario_to_toml(result.scenario))
     scenario = result.scenario
     if scenario.plant.kind == "mujoco":
-        from neurotrack.plants.mujoco import mass_properties, robot_mjcf
+        from neurotrack.plants.mujoco import mass_properties, scenario_mjcf
 
         # The robot the run drove, to open in MuJoCo's own viewer, and how its mass split.
-        step = float(scenario.sim.dt) / int(scenario.plant.substeps)
-        (directory / "robot.xml").write_text(robot_mjcf(scenario.robot, scenario.plant, step))
+        (directory / "robot.xml").write_text(scenario_mjcf(scenario))
         mass = mass_properties(scenario.robot, scenario.plant).to_dict()
         (directory / "plant.json").write_text(json.dumps(mass, indent=2) + "\n")
     if figures:

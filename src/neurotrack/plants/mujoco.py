@@ -37,6 +37,9 @@ from neurotrack.plants.ffi import call_pp
 GRAVITY = 9.81
 """Gravitational acceleration, m/s²."""
 
+INSTALL = 'pip install "neurotrack[physics]"'
+"""The command that installs the MuJoCo package."""
+
 WHEEL_MASS_SHARE = 0.02
 """Default wheel mass as a share of ``robot.mass`` (capped by :data:`WHEEL_INERTIA_SHARE`)."""
 
@@ -347,18 +350,15 @@ class PhysicsPlant:
         Kept here so that the addresses in ``record`` stay valid.
     record : Plant
         What the compiled loop reads.
-    mass : MassProperties
     """
 
     model: object
     data: object
     record: Plant
-    mass: MassProperties
 
     def tipped(self) -> bool:
         """Whether the chassis' up axis is more than 60° from the vertical now."""
-        qx, qy = self.data.qpos[4], self.data.qpos[5]
-        return 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COSINE
+        return up_cosine(self.data.qpos) < TIP_COSINE
 
     def unstable(self) -> bool:
         """Whether MuJoCo met a non-finite acceleration (it then resets the state)."""
@@ -367,7 +367,15 @@ class PhysicsPlant:
         return self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
 
 
-def load_model(scenario, path_xy: np.ndarray | None = None):
+def scenario_mjcf(scenario, path_xy: np.ndarray | None = None,
+                  floor_size: float = 50.0) -> str:
+    """:func:`robot_mjcf` of a scenario: its robot and plant, physics step
+    ``sim.dt / plant.substeps``."""
+    timestep = float(scenario.sim.dt) / int(scenario.plant.substeps)
+    return robot_mjcf(scenario.robot, scenario.plant, timestep, path_xy, floor_size)
+
+
+def load_model(scenario):
     """Compile the scenario's robot into a ``mujoco.MjModel``.
 
     Raises
@@ -378,11 +386,9 @@ def load_model(scenario, path_xy: np.ndarray | None = None):
     try:
         import mujoco
     except ImportError as exc:
-        raise ImportError('plant.kind = "mujoco" needs the MuJoCo package: '
-                          'pip install "neurotrack[physics]"') from exc
-    timestep = float(scenario.sim.dt) / int(scenario.plant.substeps)
-    return mujoco.MjModel.from_xml_string(
-        robot_mjcf(scenario.robot, scenario.plant, timestep, path_xy))
+        raise ImportError(f'plant.kind = "mujoco" needs the MuJoCo package: {INSTALL}'
+                          ) from exc
+    return mujoco.MjModel.from_xml_string(scenario_mjcf(scenario))
 
 
 def rest_height(model) -> tuple[float, np.ndarray]:
@@ -446,17 +452,30 @@ def build_plant(scenario) -> PhysicsPlant:
                    int(scenario.plant.substeps), _TWIST_CODES[scenario.plant.twist_source],
                    int(model.body("chassis").id), data.qpos, data.qvel, data.ctrl,
                    data.xfrc_applied)
-    return PhysicsPlant(model, data, record, mass_properties(scenario.robot, scenario.plant))
+    return PhysicsPlant(model, data, record)
+
+
+@njit(cache=True, inline="always")
+def yaw(qpos):
+    """Yaw of the chassis, atan2(2(q_w q_z + q_x q_y), 1 - 2(q_y² + q_z²)), rad in (-π, π]."""
+    qw, qx, qy, qz = qpos[3], qpos[4], qpos[5], qpos[6]
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+@njit(cache=True, inline="always")
+def up_cosine(qpos):
+    """Cosine of the angle between the chassis' up axis and the vertical,
+    1 - 2(q_x² + q_y²)."""
+    return 1.0 - 2.0 * (qpos[4] * qpos[4] + qpos[5] * qpos[5])
 
 
 @njit(cache=True, inline="always")
 def chassis_state(qpos, qvel, twist_source, r, l):
     """The plant's truth (x, y, θ, v, ω) read off the MuJoCo state.
 
-    Pose from the chassis frame: its origin (x, y) and its yaw
-    θ = atan2(2(q_w q_z + q_x q_y), 1 - 2(q_y² + q_z²)).  Twist from the chassis: v is the
-    origin's velocity along the chassis' x axis R e_x, ω the world-z component of its
-    angular velocity R ω_body; or from odometry: v = r (φ̇_R + φ̇_L)/2,
+    Pose from the chassis frame: its origin (x, y) and its :func:`yaw` θ.  Twist from the
+    chassis: v is the origin's velocity along the chassis' x axis R e_x, ω the world-z
+    component of its angular velocity R ω_body; or from odometry: v = r (φ̇_R + φ̇_L)/2,
     ω = r (φ̇_R - φ̇_L)/(2 l) (report eq. 29 with rolling without slip).
 
     Parameters
@@ -473,18 +492,18 @@ def chassis_state(qpos, qvel, twist_source, r, l):
     tuple of 5 float
         (x m, y m, θ rad in (-π, π], v m/s, ω rad/s).
     """
-    qw, qx, qy, qz = qpos[3], qpos[4], qpos[5], qpos[6]
-    theta = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    theta = yaw(qpos)
     if twist_source == TWIST_ODOMETRY:
         v = 0.5 * r * (qvel[6] + qvel[7])
         w = 0.5 * r * (qvel[6] - qvel[7]) / l
     else:
+        qw, qx, qy, qz = qpos[3], qpos[4], qpos[5], qpos[6]
         ex0 = 1.0 - 2.0 * (qy * qy + qz * qz)
         ex1 = 2.0 * (qx * qy + qw * qz)
         ex2 = 2.0 * (qx * qz - qw * qy)
         v = qvel[0] * ex0 + qvel[1] * ex1 + qvel[2] * ex2
-        w = (2.0 * (qx * qz - qw * qy) * qvel[3] + 2.0 * (qy * qz + qw * qx) * qvel[4]
-             + (1.0 - 2.0 * (qx * qx + qy * qy)) * qvel[5])
+        # Row z of R is (ex2, 2(q_y q_z + q_w q_x), up_cosine); ω = (R ω_body)_z.
+        w = ex2 * qvel[3] + 2.0 * (qy * qz + qw * qx) * qvel[4] + up_cosine(qpos) * qvel[5]
     return qpos[0], qpos[1], theta, v, w
 
 
@@ -522,16 +541,13 @@ def mujoco_advance(plant, qpos, qvel, ctrl, xfrc, t, dt, tau_r, tau_l, a_v, a_w,
     b = plant.body
     h = dt / plant.substeps
     for j in range(plant.substeps):
-        qw, qz = qpos[3], qpos[6]
-        qx, qy = qpos[4], qpos[5]
-        theta = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        theta = yaw(qpos)
         force, moment = disturbance_wrench(dist, t + j * h)
         f = robot.mass * a_v - force
         xfrc[b, 0] = f * math.cos(theta)
         xfrc[b, 1] = f * math.sin(theta)
         xfrc[b, 5] = robot.inertia * a_w - moment
         call_pp(plant.step_fn, plant.model, plant.data)
-    qx, qy = qpos[4], qpos[5]
-    if 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COSINE:
+    if up_cosine(qpos) < TIP_COSINE:
         return math.nan, math.nan, math.nan, math.nan, math.nan
     return chassis_state(qpos, qvel, plant.twist_source, robot.wheel_radius, robot.half_track)
