@@ -18,8 +18,8 @@ x_ref … omega_ref  reference pose and twist (35, 36)                       m, 
 e_d, e_l, e_theta  body-frame tracking error (33)                          m, m, rad
 v_cmd, omega_cmd   velocity command v_r, ω_r (45, 46 | 49, 50)             m/s, rad/s
 v_cmd_dot, …       its analytic time derivative                            m/s², rad/s²
-tau_r, tau_l       wheel torques after saturation (55, 56); NaN in the     N·m
-                   kinematic mode, which has no dynamics
+tau_r, tau_l       wheel torques applied: after the torque limit and the   N·m
+                   actuator model; NaN in the kinematic mode
 v_s                shunting neuron state (51); 0 for the conventional law  m/s
 V1, V2             Lyapunov functions (52), (59) of the true errors        —
 x_hat … omega_hat  what the controller sees: the estimates (the truth      m, rad, …
@@ -34,6 +34,13 @@ nis                normalised innovation squared of a pose reading         —
                    (NaN where none came)
 rejected           readings rejected by the χ² gate at this step           count
 repairs            covariance repairs at this step                         count
+tau_r_cmd, …       the torque law's output before the actuator model       N·m
+                   (55, 56); NaN in the kinematic mode
+saturated          1 where the actuator's torque limit or speed            —
+                   envelope changed a wheel's torque, else 0; NaN in the
+                   kinematic mode
+cmd_update         1 where the kinematic law ran at this step, 0 where     —
+                   its command was held (``controller.rate``)
 =================  ======================================================  =========
 
 The tracking errors e_d, e_l, e_theta are the true ones (truth against reference); the
@@ -52,6 +59,7 @@ COLUMNS = (
     "z_x", "z_y", "z_theta", "z_v", "z_omega",
     "P_xx", "P_yy", "P_thth", "P_vv", "P_ww",
     "nees", "nis", "rejected", "repairs",
+    "tau_r_cmd", "tau_l_cmd", "saturated", "cmd_update",
 )  # fmt: skip
 """Column labels of a run's record, in order (see the table above)."""
 
@@ -78,6 +86,9 @@ C_PXX, C_PYY, C_PTT, C_PVV, C_PWW = (
     COLUMN_INDEX[c] for c in ("P_xx", "P_yy", "P_thth", "P_vv", "P_ww")
 )
 C_NEES, C_NIS, C_REJ, C_REP = (COLUMN_INDEX[c] for c in ("nees", "nis", "rejected", "repairs"))
+C_TRC, C_TLC, C_SAT, C_UPD = (
+    COLUMN_INDEX[c] for c in ("tau_r_cmd", "tau_l_cmd", "saturated", "cmd_update")
+)
 
 METRIC_UNITS = {
     "position_rmse": "m",

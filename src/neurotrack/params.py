@@ -26,9 +26,20 @@ import numpy as np
 # them; the scenario schema's allowed values, the lowering and the CLI choices all derive
 # from the registry, so a new kind is its code, its kernel and one registry entry.
 
-# Kinematic laws (report eqs. 45-46 and 49-51).
+# Kinematic laws (report eqs. 45-46 and 49-51) and the laws a benchmark compares them with.
+# Codes from EXTERNAL on are Python controllers: the compiled loop stops at their control
+# steps and the caller asks them for the command (``neurotrack.control.protocol``).
 CONVENTIONAL = 0
 BIOINSPIRED = 1
+PURE_PURSUIT = 2
+LQR = 3
+MPC = 4
+PYTHON = 5
+EXTERNAL = MPC
+
+# What the torque law sees between two updates of a slower controller.
+HOLD_RAMP = 0
+HOLD_ZERO = 1
 
 # Simulation modes: the full dynamic plant, or the kinematic loop v = v_r, ω = ω_r.
 DYNAMIC = 0
@@ -109,7 +120,18 @@ class Registry:
         return Literal[self.names]
 
 
-CONTROLLER = Registry("controller.kind", {"bioinspired": BIOINSPIRED, "conventional": CONVENTIONAL})
+CONTROLLER = Registry(
+    "controller.kind",
+    {
+        "bioinspired": BIOINSPIRED,
+        "conventional": CONVENTIONAL,
+        "pure_pursuit": PURE_PURSUIT,
+        "lqr": LQR,
+        "mpc": MPC,
+        "python": PYTHON,
+    },
+)
+HOLD = Registry("controller.hold", {"ramp": HOLD_RAMP, "zero": HOLD_ZERO})
 ESTIMATOR = Registry("estimator.kind", {"ukf": UKF, "ekf": EKF, "oracle": ORACLE})
 VELOCITY_FILTER = Registry("estimator.velocity_filter", {"kf": VEL_KF, "none": VEL_NONE})
 PLANT = Registry("plant.kind", {"ideal": PLANT_IDEAL, "mujoco": PLANT_MUJOCO})
@@ -165,13 +187,21 @@ class Robot(NamedTuple):
         return np.array([[1.0 / (m * r), 1.0 / (m * r)], [l / (i * r), -l / (i * r)]])
 
 
+def is_external(kind: int) -> bool:
+    """Whether a controller code is a Python controller (run through the loop's stretches)."""
+    return kind >= EXTERNAL
+
+
 class Gains(NamedTuple):
     """Controller configuration: law choice and gains (report eqs. 45-51, 55-56).
+
+    One record for every kind (one compiled specialisation of the loop); the fields a kind
+    does not use keep their defaults.
 
     Attributes
     ----------
     kind : int
-        ``CONVENTIONAL`` or ``BIOINSPIRED``.
+        A ``CONTROLLER`` code.
     c1 : float
         Driving-error gain of the conventional law (45), 1/s.
     c2 : float
@@ -184,6 +214,27 @@ class Gains(NamedTuple):
         Passive decay rate of the shunting neuron (51), 1/s.
     b1, d1 : float
         Upper and lower bounds of the neuron state v_s (51), m/s.
+    period : int
+        Control period in steps P: the kinematic law runs at the steps k with k % P == 0.
+    hold : int
+        ``HOLD_RAMP`` (the command moves on at its rates between updates) or ``HOLD_ZERO``
+        (the command is held constant and its rates read 0 between updates).
+    v_min, v_max : float
+        Bounds of the linear command, m/s (pure pursuit and MPC).
+    omega_max : float
+        Bound of |ω_r|, rad/s (pure pursuit and MPC).
+    accel_max, angular_accel_max : float
+        Bounds of |v̇_r|, m/s², and |ω̇_r|, rad/s² (MPC).
+    pp_lookahead_time, pp_lookahead_min, pp_lookahead_max : float
+        Pure pursuit look-ahead L_d = clamp(T_L v_d, L_min, L_max): s, m, m.
+    pp_min_radius : float
+        r_min, m: turns tighter than this slow the robot down (regulated pure pursuit).
+    pp_regulated_min_speed : float
+        Speed floor of the curvature regulation, m/s.
+    pp_speed_gain : float
+        k_s, 1/s: speed added per metre of along-track lag.
+    pp_filter_time : float
+        τ_f, s: time constant of the command filter that gives the command rates.
     """
 
     kind: int
@@ -195,6 +246,20 @@ class Gains(NamedTuple):
     a1: float
     b1: float
     d1: float
+    period: int = 1
+    hold: int = HOLD_RAMP
+    v_min: float = -np.inf
+    v_max: float = np.inf
+    omega_max: float = np.inf
+    accel_max: float = np.inf
+    angular_accel_max: float = np.inf
+    pp_lookahead_time: float = 1.5
+    pp_lookahead_min: float = 0.3
+    pp_lookahead_max: float = 0.9
+    pp_min_radius: float = 0.9
+    pp_regulated_min_speed: float = 0.25
+    pp_speed_gain: float = 2.0
+    pp_filter_time: float = 0.05
 
 
 class Disturbance(NamedTuple):
