@@ -24,6 +24,7 @@ from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_MET
 from neurotrack.loop import LoopInputs, run_loop
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import metric_vector
+from neurotrack.params import CONTROLLER, is_external
 from neurotrack.scenario import Scenario, with_overrides
 from neurotrack.sensors import draw_noise, noise_generators
 from neurotrack.simulate import SimulationError, simulate
@@ -47,6 +48,8 @@ def run_batch(
     accel_std,
     z0,
     plant,
+    actuator,
+    schedule,
     generators,
     v0,
     w0,
@@ -61,7 +64,8 @@ def run_batch(
 
     Parameters
     ----------
-    robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant
+    robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant,
+    actuator, schedule
         The fields of the :class:`neurotrack.loop.LoopInputs` shared by every robot (the
         plant is the ideal one, which holds no state): a parallel loop cannot take a
         record of records, so its body builds the record itself.
@@ -85,7 +89,19 @@ def run_batch(
         log = np.empty((n_rows, N_COLUMNS))
         rows = run_loop(
             LoopInputs(
-                robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant
+                robot,
+                gains,
+                ref,
+                dist,
+                sim,
+                est,
+                twist_sensor,
+                pose_sensor,
+                accel_std,
+                z0,
+                plant,
+                actuator,
+                schedule,
             ),
             draws,
             log,
@@ -213,7 +229,7 @@ def simulate_batch(
         raise ValueError(f"keep_every must be >= 1 (got {keep_every})")
     if overrides is not None:
         return _batch_with_overrides(scenario, seeds, keep_every, threads, list(overrides))
-    if scenario.plant.kind != "ideal":
+    if scenario.plant.kind != "ideal" or is_external(CONTROLLER.code(scenario.controller.kind)):
         return _batch_one_by_one(scenario, seeds, keep_every, threads)
     inputs, _ = kernel_inputs(scenario, draw=False)
     n = seeds.size
@@ -261,12 +277,13 @@ def _outputs(scenario, n: int, keep_every: int | None):
 
 
 def _batch_one_by_one(scenario, seeds, keep_every, threads) -> BatchResult:
-    """A batch on a plant with state of its own (MuJoCo): one :func:`simulate` per seed.
+    """A batch on a plant with state of its own (MuJoCo), or of a Python controller: one
+    :func:`simulate` per seed.
 
-    Each run has its own physics model and data, so the runs are independent and equal
-    their single runs by construction.  They run side by side in ``threads`` threads
-    (default: numba's thread count): the compiled loop, MuJoCo steps included, releases
-    the GIL.
+    Each run has its own physics model and data, or its own controller object, so the
+    runs are independent and equal their single runs by construction.  They run side by
+    side in ``threads`` threads (default: numba's thread count): the compiled loop, MuJoCo
+    steps included, releases the GIL (a Python controller holds it while it computes).
     """
     k, metrics, diverged, position_error, nees = _outputs(scenario, seeds.size, keep_every)
     rows = np.arange(position_error.shape[1]) * k

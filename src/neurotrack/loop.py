@@ -39,6 +39,8 @@ from neurotrack.control.backstepping import (
     shunting_rate,
     shunting_step,
 )
+from neurotrack.actuators import Actuator, actuate
+from neurotrack.control.lqr import GainSchedule, lqr_law
 from neurotrack.control.torque import lyapunov_v2, torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
 from neurotrack.estimation.ekf import ekf_predict
@@ -59,12 +61,16 @@ from neurotrack.layout import (
     C_PYY,
     C_REJ,
     C_REP,
+    C_SAT,
     C_T,
     C_TH,
     C_THH,
     C_THR,
     C_TL,
+    C_TLC,
     C_TR,
+    C_TRC,
+    C_UPD,
     C_V,
     C_V1,
     C_V2,
@@ -95,7 +101,10 @@ from neurotrack.params import (
     BIOINSPIRED,
     DYNAMIC,
     EULER,
+    EXTERNAL,
+    HOLD_ZERO,
     KINEMATIC,
+    LQR,
     ORACLE,
     PLANT_MUJOCO,
     UKF,
@@ -130,6 +139,11 @@ class LoopInputs(NamedTuple):
         Initial (x, y, θ, v, ω, v_s).
     plant : Plant
         The plant to advance (``neurotrack.params.ideal_plant()`` for the model).
+    actuator : Actuator
+        The actuator chain between the torque law and the wheels
+        (``neurotrack.actuators.actuator_off`` for none).
+    schedule : GainSchedule
+        The LQR gains (a one-node placeholder for the other laws).
     """
 
     robot: Robot
@@ -143,6 +157,8 @@ class LoopInputs(NamedTuple):
     accel_std: np.ndarray
     z0: tuple
     plant: Plant
+    actuator: Actuator
+    schedule: GainSchedule
 
 
 @njit(cache=True)
@@ -299,9 +315,8 @@ def pose_nees(x, y, theta, mean, cov):
 
 
 @njit(cache=True, inline="always")
-def _control(reference, seam, v_s, gains, robot, mode):
-    """The controller: tracking error → kinematic law → command rate → torque law →
-    saturation.
+def _law(reference, seam, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
+    """A compiled kinematic law at an update: tracking error → command → command rate.
 
     Parameters
     ----------
@@ -311,33 +326,49 @@ def _control(reference, seam, v_s, gains, robot, mode):
         The estimate (x̂, ŷ, θ̂, v̂, ω̂) the controller reads.
     v_s : float
         Neuron state, m/s.
-    gains, robot : Gains, Robot
+    gains : Gains
     mode : int
         ``sim.mode``.
+    v_axis, w_axis, gain, v_floor : ndarray, ndarray, ndarray, float
+        The LQR gain schedule (``neurotrack.control.lqr.GainSchedule``); unused by the others.
 
     Returns
     -------
     tuple
-        (the controller's tracking error (e_D, e_L, e_θ); the command (v_r, ω_r, v̇_r, ω̇_r,
-        τ_R, τ_L), τ NaN in the kinematic mode; the seam as used, whose (v̂, ω̂) are
-        (v_r, ω_r) in the kinematic mode).
+        (the controller's tracking error (e_D, e_L, e_θ) (33); the command (v_r, ω_r, v̇_r,
+        ω̇_r); the seam as used, whose (v̂, ω̂) are (v_r, ω_r) in the kinematic mode).
     """
     x_h, y_h, th_h, v_h, w_h = seam
     x_d, y_d, th_d, v_d, w_d, vd_dot, wd_dot = reference
     e_d, e_l, e_th = tracking_error(x_h, y_h, th_h, x_d, y_d, th_d)
-    v_r, w_r = kinematic_command(gains, e_d, e_l, e_th, v_s, v_d, w_d)
-    if mode == KINEMATIC:
-        v_h, w_h = v_r, w_r
-    de_d, de_l, de_th = error_rates(e_d, e_l, e_th, v_h, w_h, v_d, w_d)
-    vr_dot, wr_dot, _ = kinematic_command_rate(
-        gains, e_d, e_l, e_th, de_d, de_l, de_th, v_s, v_d, vd_dot, wd_dot
-    )
-    if mode == DYNAMIC:
-        tau_r, tau_l = torque_law(v_r, w_r, vr_dot, wr_dot, v_h, w_h, robot, gains.c4, gains.c5)
-        tau_r, tau_l = saturate_torques(tau_r, tau_l, robot.torque_limit)
+    if gains.kind == LQR:
+        de_d, de_l, de_th = error_rates(e_d, e_l, e_th, v_h, w_h, v_d, w_d)
+        v_r, w_r, vr_dot, wr_dot = lqr_law(
+            v_axis, w_axis, gain, v_floor, e_d, e_l, e_th, de_d, de_l, de_th, v_d, w_d,
+            vd_dot, wd_dot,
+        )
     else:
-        tau_r, tau_l = math.nan, math.nan
-    return ((e_d, e_l, e_th), (v_r, w_r, vr_dot, wr_dot, tau_r, tau_l), (x_h, y_h, th_h, v_h, w_h))
+        v_r, w_r = kinematic_command(gains, e_d, e_l, e_th, v_s, v_d, w_d)
+        if mode == KINEMATIC:
+            v_h, w_h = v_r, w_r
+        de_d, de_l, de_th = error_rates(e_d, e_l, e_th, v_h, w_h, v_d, w_d)
+        vr_dot, wr_dot, _ = kinematic_command_rate(
+            gains, e_d, e_l, e_th, de_d, de_l, de_th, v_s, v_d, vd_dot, wd_dot
+        )
+    return (e_d, e_l, e_th), (v_r, w_r, vr_dot, wr_dot), (x_h, y_h, th_h, v_h, w_h)
+
+
+@njit(cache=True, inline="always")
+def _held(hold, t, kind):
+    """The command between updates: the last one moved on at its rates (ramp), or held.
+
+    ``hold`` = (v_r, ω_r, v̇_r, ω̇_r, t_k) of the last update; ``kind`` = ``gains.hold``.
+    """
+    v_r, w_r, vr_dot, wr_dot, t_k = hold
+    if kind == HOLD_ZERO:
+        return v_r, w_r, 0.0, 0.0
+    h = t - t_k
+    return v_r + vr_dot * h, w_r + wr_dot * h, vr_dot, wr_dot
 
 
 @njit(cache=True, inline="always")
@@ -360,7 +391,7 @@ def _judge(filtering, z, reference, error, command, gains):
 
 
 @njit(cache=True, inline="always")
-def _log_row(log, k, t, z, reference, judged, command, seam, readings, variances, health):
+def _log_row(log, k, t, z, reference, judged, command, seam, readings, variances, health, drive):
     """Write row k of the log by the ``neurotrack.layout`` column indices.
 
     Parameters
@@ -385,6 +416,8 @@ def _log_row(log, k, t, z, reference, judged, command, seam, readings, variances
         Diagonals of the pose and twist covariances (0 where no filter runs).
     health : tuple
         (pose NEES, pose NIS, readings rejected, covariance repairs).
+    drive : tuple of 4 float
+        (τ_R, τ_L of the torque law before the limit and actuator, saturated 0/1, update 0/1).
     """
     log[k, C_T] = t
     log[k, C_X] = z[0]
@@ -428,6 +461,10 @@ def _log_row(log, k, t, z, reference, judged, command, seam, readings, variances
     log[k, C_NIS] = health[1]
     log[k, C_REJ] = health[2]
     log[k, C_REP] = health[3]
+    log[k, C_TRC] = drive[0]
+    log[k, C_TLC] = drive[1]
+    log[k, C_SAT] = drive[2]
+    log[k, C_UPD] = drive[3]
 
 
 @njit(cache=True, inline="always")
@@ -473,17 +510,122 @@ def _finite(z):
     )
 
 
+
+
+class LoopState(NamedTuple):
+    """Everything the loop carries from one step to the next, so that it can stop and resume.
+
+    A run of a compiled law goes through in one call; a Python controller's run stops at
+    each of its update steps (after the filters took the step's readings) and resumes with
+    the command the controller gave (:func:`run_stretch`). The arrays are allocated once per
+    run by :func:`initial_state` and updated in place.
+
+    Attributes
+    ----------
+    z : ndarray, shape (6,)
+        True state (x, y, θ, v, ω, v_s) at the current step.
+    pose_hat, pose_cov : ndarray, shapes (3,), (3, 3)
+        Pose filter mean and covariance.
+    twist_hat, twist_cov : ndarray, shapes (2,), (2, 2)
+        Twist filter mean and covariance.
+    q_pose : ndarray, shape (3, 3)
+        Pose process noise of the current step.
+    tau : ndarray, shape (2,)
+        The torque the KF takes as its input: the torque law's output within the torque
+        limit, N·m (what the robot's computer knows; the actuator is not modelled).
+    hist : ndarray, shape (max latency + 1, 5)
+        Ring buffer of the true (x, y, θ, v, ω) by step, for late readings.
+    z_twist, z_pose : ndarray, shapes (2,), (3,)
+        The readings of the current step.
+    law : ndarray, shape (4,)
+        Controller state: [e_D of the last update (the neuron's input, m), pure pursuit's
+        τ_p (s), v_f (m/s), ω_f (rad/s)].
+    hold : ndarray, shape (5,)
+        The last update (v_r, ω_r, v̇_r, ω̇_r, t_k).
+    act_delay, act_lag : ndarray, shapes (d + 1, 2), (2,)
+        Actuator delay buffer and lag state (``neurotrack.actuators.actuate``).
+    pause : ndarray, shape (17,)
+        Where a stretch stopped: [rejected, repairs, NIS, twist read (0/1), pose read (0/1),
+        the estimate (x̂, ŷ, θ̂, v̂, ω̂), the reference (x_d, y_d, θ_d, v_d, ω_d, v̇_d, ω̇_d)].
+    command : ndarray, shape (4,)
+        The Python controller's command (v_r, ω_r, v̇_r, ω̇_r) to resume with.
+    """
+
+    z: np.ndarray
+    pose_hat: np.ndarray
+    pose_cov: np.ndarray
+    twist_hat: np.ndarray
+    twist_cov: np.ndarray
+    q_pose: np.ndarray
+    tau: np.ndarray
+    hist: np.ndarray
+    z_twist: np.ndarray
+    z_pose: np.ndarray
+    law: np.ndarray
+    hold: np.ndarray
+    act_delay: np.ndarray
+    act_lag: np.ndarray
+    pause: np.ndarray
+    command: np.ndarray
+
+
+@njit(cache=True)
+def initial_state(inputs, draws):
+    """The loop's state at t = 0 (see :class:`LoopState`).
+
+    Parameters
+    ----------
+    inputs : LoopInputs
+    draws : NoiseDraws
+        The run's random numbers (its initial-estimate stream is used here).
+
+    Returns
+    -------
+    LoopState
+    """
+    est = inputs.est
+    pose_hat, twist_hat = initial_estimate(est, draws.initial)
+    z = np.empty(6)
+    for i in range(6):
+        z[i] = inputs.z0[i]
+    latency = max(inputs.twist_sensor.latency, inputs.pose_sensor.latency)
+    return LoopState(
+        z,
+        pose_hat,
+        est.pose_cov0.copy(),
+        twist_hat,
+        est.twist_cov0.copy(),
+        est.pose_q.copy(),
+        np.zeros(2),
+        np.empty((latency + 1, 5)),
+        np.empty(2),
+        np.empty(3),
+        np.zeros(4),
+        np.zeros(5),
+        np.zeros((inputs.actuator.delay_steps + 1, 2)),
+        np.zeros(2),
+        np.zeros(17),
+        np.zeros(4),
+    )
+
+
 # nogil: runs on the MuJoCo plant, one model each, run side by side in threads.
 @njit(cache=True, nogil=True)
-def run_loop(inputs, draws, log):
-    """The closed-loop time loop; fills ``log`` row by row.
+def run_stretch(inputs, draws, log, state, k0, resume):
+    """The closed-loop time loop from step ``k0``; fills ``log`` row by row.
 
-    Per step k: predict the filters from k-1 (KF with the applied torque, pose filter with
-    the KF's posterior [v̂, ω̂] at k-1), update them with the readings that arrive at k,
-    run the controller on the estimates, log, and advance the plant with the torque and
-    the step's process noise held.  The plant is the ideal model (integrated by
-    :func:`integrate_step`) or a MuJoCo robot (:func:`neurotrack.plants.mujoco.mujoco_advance`);
-    everything else is the same code for both.
+    Per step k: predict the filters from k-1 (KF with the torque the computer commanded,
+    pose filter with the KF's posterior [v̂, ω̂] at k-1), update them with the readings
+    that arrive at k, run the controller on the estimates at its update steps (k % P == 0)
+    or hold its command, run the torque law (55, 56), the torque limit and the actuator,
+    log, and advance the plant with the applied torque and the step's process noise held.
+    The plant is the ideal model (integrated by :func:`integrate_step`) or a MuJoCo robot
+    (:func:`neurotrack.plants.mujoco.mujoco_advance`); everything else is the same code.
+
+    A Python controller's run (``gains.kind >= EXTERNAL``) stops at each update step
+    after the filters' update, with the estimate and reference in ``state.pause``; the
+    caller puts the command in ``state.command`` and calls again with the same k and
+    ``resume=True``, which goes on from there.
 
     Parameters
     ----------
@@ -493,19 +635,39 @@ def run_loop(inputs, draws, log):
         The run's random numbers, one row per step.
     log : ndarray, shape (n_steps + 1, N_COLUMNS)
         Output, columns as ``neurotrack.layout.COLUMNS``; row k is t_k = k·dt.
+    state : LoopState
+        From :func:`initial_state` or the previous stretch; updated in place.
+    k0 : int
+        First step of this stretch.
+    resume : bool
+        Step ``k0``'s filters have run (the stretch stopped there): start with its command.
 
     Returns
     -------
-    int
-        Rows written: ``n_steps + 1``, or fewer if the state became non-finite.
+    tuple (bool, int)
+        (stopped for a Python controller's command, step it stopped at) or (False, rows
+        written: ``n_steps + 1``, or fewer if the state became non-finite).
     """
-    robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant = inputs
+    robot, gains, ref, dist, sim, est = (
+        inputs.robot, inputs.gains, inputs.ref, inputs.dist, inputs.sim, inputs.est
+    )
+    twist_sensor, pose_sensor, accel_std = inputs.twist_sensor, inputs.pose_sensor, inputs.accel_std
+    plant, actuator, schedule = inputs.plant, inputs.actuator, inputs.schedule
     dt = sim.dt
     n = sim.n_steps
+    period = gains.period
+    external = gains.kind >= EXTERNAL
     filtering = sim.mode == DYNAMIC and est.kind != ORACLE
     use_kf = est.velocity_filter == VEL_KF
     ukf = est.kind == UKF
     physics = plant.kind == PLANT_MUJOCO
+    actuated = (
+        actuator.dead_band > 0.0
+        or actuator.gain != 1.0
+        or actuator.delay_steps > 0
+        or actuator.time_constant > 0.0
+        or math.isfinite(actuator.wheel_speed_limit)
+    )
     # Arrays are taken out of the records once: reading an array field of a record inside
     # the loop costs a reference-count round trip per access.
     wm, wc, kf_b, kf_q, kf_r = est.wm, est.wc, est.kf_b, est.kf_q, est.kf_r
@@ -513,116 +675,175 @@ def run_loop(inputs, draws, log):
     draw_twist, draw_twist_f = draws.twist, draws.twist_faults
     draw_pose, draw_pose_f, draw_process = draws.pose, draws.pose_faults, draws.process
     p_qpos, p_qvel, p_ctrl, p_xfrc = plant.qpos, plant.qvel, plant.ctrl, plant.xfrc
-    # The filters' state and scratch space, allocated once per run.
-    pose_hat, twist_hat = initial_estimate(est, draws.initial)
-    pose_cov = est.pose_cov0.copy()
-    twist_cov = est.twist_cov0.copy()
-    q_pose = pose_q_floor.copy()
+    v_axis, w_axis, gain, v_floor = schedule.v_axis, schedule.w_axis, schedule.gain, schedule.v_floor
+    pose_hat, pose_cov, twist_hat, twist_cov = (
+        state.pose_hat, state.pose_cov, state.twist_hat, state.twist_cov
+    )
+    q_pose, tau, hist, z_twist, z_pose = (
+        state.q_pose, state.tau, state.hist, state.z_twist, state.z_pose
+    )
+    law, hold, act_delay, act_lag = state.law, state.hold, state.act_delay, state.act_lag
+    pause, command_in = state.pause, state.command
     adaptive_q = pose_q_input[0] > 0.0 or pose_q_input[1] > 0.0
+    # Scratch space of the filters, allocated once per stretch.
     pose_new = np.empty(3)
     pose_cov_new = np.empty((3, 3))
     sig = np.empty((7, 3))
     sig_f = np.empty((7, 3))
     work3 = np.empty((5, 3, 3))
-    z_twist = np.empty(2)
-    z_pose = np.empty(3)
-    tau = np.zeros(2)
-    hist = np.empty((max(twist_sensor.latency, pose_sensor.latency) + 1, 5))
-    z = z0
-    for k in range(n + 1):
+    sz = state.z
+    z = (sz[0], sz[1], sz[2], sz[3], sz[4], sz[5])
+    e_held = law[0]
+    held = (hold[0], hold[1], hold[2], hold[3], hold[4])
+    for k in range(k0, n + 1):
         t = k * dt
-        slot = k % hist.shape[0]
-        for i in range(5):
-            hist[slot, i] = z[i]
-        rejected = 0
-        repairs = 0
-        nis = math.nan
-        if filtering and k > 0:
-            # Predict from k-1: the KF with the torque applied over the step, the pose
-            # filter with the KF's posterior [v̂, ω̂] at k-1.
-            v_in, w_in = twist_hat[0], twist_hat[1]
-            if adaptive_q:
-                input_noise_cov(pose_hat[2], pose_q_input, pose_q_floor, q_pose)
-            if use_kf:
-                kf_predict(twist_hat, twist_cov, kf_b, tau, kf_q, twist_hat, twist_cov)
-            if ukf:
-                repairs += ukf_predict(
-                    pose_hat,
-                    pose_cov,
-                    v_in,
-                    w_in,
-                    dt,
-                    q_pose,
-                    wm,
-                    wc,
-                    est.n_plus_lambda,
-                    pose_new,
-                    pose_cov_new,
-                    sig,
-                    sig_f,
-                    work3,
-                )
-            else:
-                ekf_predict(
-                    pose_hat, pose_cov, v_in, w_in, dt, q_pose, pose_new, pose_cov_new, work3
-                )
-            pose_hat[:] = pose_new
-            pose_cov[:, :] = pose_cov_new
-        # Update with the readings that arrive at k, each gated on its NIS.
-        got_twist = _arrival(twist_sensor, k, hist, 3, draw_twist, draw_twist_f, z_twist)
-        got_pose = _arrival(pose_sensor, k, hist, 0, draw_pose, draw_pose_f, z_pose)
-        if filtering and got_twist:
-            if use_kf:
-                _, ok = kf_update(
-                    twist_hat, twist_cov, z_twist, kf_r, est.gate_twist, twist_hat, twist_cov
-                )
-                rejected += 0 if ok else 1
-            else:
-                twist_hat[:] = z_twist
-        if filtering and got_pose:
-            if ukf:
-                nis, ok, rep = ukf_update(
-                    pose_hat,
-                    pose_cov,
-                    z_pose,
-                    pose_r,
-                    wm,
-                    wc,
-                    est.n_plus_lambda,
-                    est.gate_pose,
-                    pose_new,
-                    pose_cov_new,
-                    sig,
-                    work3,
-                )
-                repairs += rep
-            else:
-                nis, ok = identity_update(
-                    pose_hat,
-                    pose_cov,
-                    z_pose,
-                    pose_r,
-                    ANGLE,
-                    est.gate_pose,
-                    pose_new,
-                    pose_cov_new,
-                    work3,
-                )
-            rejected += 0 if ok else 1
-            pose_hat[:] = pose_new
-            pose_cov[:, :] = pose_cov_new
-        # Estimator seam: the controller reads only these five numbers.
-        if filtering:
-            seam = (pose_hat[0], pose_hat[1], pose_hat[2], twist_hat[0], twist_hat[1])
+        update = k % period == 0
+        if resume and k == k0:
+            rejected = int(pause[0])
+            repairs = int(pause[1])
+            nis = pause[2]
+            got_twist = pause[3] > 0.0
+            got_pose = pause[4] > 0.0
+            seam = (pause[5], pause[6], pause[7], pause[8], pause[9])
+            reference = (pause[10], pause[11], pause[12], pause[13], pause[14], pause[15],
+                         pause[16])
         else:
-            seam = (z[0], z[1], z[2], z[3], z[4])
-        reference = reference_state(ref, t)
-        error, command, seam = _control(reference, seam, z[5], gains, robot, sim.mode)
-        if sim.mode == KINEMATIC:
+            slot = k % hist.shape[0]
+            for i in range(5):
+                hist[slot, i] = z[i]
+            rejected = 0
+            repairs = 0
+            nis = math.nan
+            if filtering and k > 0:
+                # Predict from k-1: the KF with the torque commanded over the step, the pose
+                # filter with the KF's posterior [v̂, ω̂] at k-1.
+                v_in, w_in = twist_hat[0], twist_hat[1]
+                if adaptive_q:
+                    input_noise_cov(pose_hat[2], pose_q_input, pose_q_floor, q_pose)
+                if use_kf:
+                    kf_predict(twist_hat, twist_cov, kf_b, tau, kf_q, twist_hat, twist_cov)
+                if ukf:
+                    repairs += ukf_predict(
+                        pose_hat,
+                        pose_cov,
+                        v_in,
+                        w_in,
+                        dt,
+                        q_pose,
+                        wm,
+                        wc,
+                        est.n_plus_lambda,
+                        pose_new,
+                        pose_cov_new,
+                        sig,
+                        sig_f,
+                        work3,
+                    )
+                else:
+                    ekf_predict(
+                        pose_hat, pose_cov, v_in, w_in, dt, q_pose, pose_new, pose_cov_new, work3
+                    )
+                pose_hat[:] = pose_new
+                pose_cov[:, :] = pose_cov_new
+            # Update with the readings that arrive at k, each gated on its NIS.
+            got_twist = _arrival(twist_sensor, k, hist, 3, draw_twist, draw_twist_f, z_twist)
+            got_pose = _arrival(pose_sensor, k, hist, 0, draw_pose, draw_pose_f, z_pose)
+            if filtering and got_twist:
+                if use_kf:
+                    _, ok = kf_update(
+                        twist_hat, twist_cov, z_twist, kf_r, est.gate_twist, twist_hat, twist_cov
+                    )
+                    rejected += 0 if ok else 1
+                else:
+                    twist_hat[:] = z_twist
+            if filtering and got_pose:
+                if ukf:
+                    nis, ok, rep = ukf_update(
+                        pose_hat,
+                        pose_cov,
+                        z_pose,
+                        pose_r,
+                        wm,
+                        wc,
+                        est.n_plus_lambda,
+                        est.gate_pose,
+                        pose_new,
+                        pose_cov_new,
+                        sig,
+                        work3,
+                    )
+                    repairs += rep
+                else:
+                    nis, ok = identity_update(
+                        pose_hat,
+                        pose_cov,
+                        z_pose,
+                        pose_r,
+                        ANGLE,
+                        est.gate_pose,
+                        pose_new,
+                        pose_cov_new,
+                        work3,
+                    )
+                rejected += 0 if ok else 1
+                pose_hat[:] = pose_new
+                pose_cov[:, :] = pose_cov_new
+            # Estimator seam: the controller reads only these five numbers.
+            if filtering:
+                seam = (pose_hat[0], pose_hat[1], pose_hat[2], twist_hat[0], twist_hat[1])
+            else:
+                seam = (z[0], z[1], z[2], z[3], z[4])
+            reference = reference_state(ref, t)
+            if external and update:
+                # Stop here: the caller asks the Python controller and resumes at k.
+                pause[0] = rejected
+                pause[1] = repairs
+                pause[2] = nis
+                pause[3] = 1.0 if got_twist else 0.0
+                pause[4] = 1.0 if got_pose else 0.0
+                for i in range(5):
+                    pause[5 + i] = seam[i]
+                for i in range(7):
+                    pause[10 + i] = reference[i]
+                _store(sz, z, law, e_held, hold, held)
+                return True, k
+        # The controller: its law at an update step, its held command in between.
+        error = tracking_error(seam[0], seam[1], seam[2], reference[0], reference[1],
+                               reference[2])
+        if update:
+            if external:
+                cmd = (command_in[0], command_in[1], command_in[2], command_in[3])
+            else:
+                error, cmd, seam = _law(
+                    reference, seam, z[5], gains, sim.mode, v_axis, w_axis, gain, v_floor
+                )
+            held = (cmd[0], cmd[1], cmd[2], cmd[3], t)
+            e_held = error[0]
+        else:
+            cmd = _held(held, t, gains.hold)
+        if sim.mode == DYNAMIC:
+            tau_r, tau_l = torque_law(
+                cmd[0], cmd[1], cmd[2], cmd[3], seam[3], seam[4], robot, gains.c4, gains.c5
+            )
+            cut_r, cut_l = saturate_torques(tau_r, tau_l, robot.torque_limit)
+            if actuated:
+                r, l = robot.wheel_radius, robot.half_track
+                app_r, app_l, saturated = actuate(
+                    actuator, act_delay, act_lag, k, tau_r, tau_l,
+                    (z[3] + l * z[4]) / r, (z[3] - l * z[4]) / r, dt,
+                )
+            else:
+                app_r, app_l = cut_r, cut_l
+                saturated = cut_r != tau_r or cut_l != tau_l
+            drive = (tau_r, tau_l, 1.0 if saturated else 0.0, 1.0 if update else 0.0)
+        else:
+            cut_r, cut_l, app_r, app_l = math.nan, math.nan, math.nan, math.nan
+            drive = (math.nan, math.nan, math.nan, 1.0 if update else 0.0)
             # The unicycle moves at the command (see closed_loop_rhs).
-            z = (z[0], z[1], z[2], command[0], command[1], z[5])
-        tau[0] = command[4]
-        tau[1] = command[5]
+            z = (z[0], z[1], z[2], cmd[0], cmd[1], z[5])
+        command = (cmd[0], cmd[1], cmd[2], cmd[3], app_r, app_l)
+        tau[0] = cut_r
+        tau[1] = cut_l
         pose_reading = (
             (z_pose[0], z_pose[1], z_pose[2]) if got_pose else (math.nan, math.nan, math.nan)
         )
@@ -650,46 +871,59 @@ def run_loop(inputs, draws, log):
             pose_reading + twist_reading,
             variances,
             (nees, nis, rejected, repairs),
+            drive,
         )
         if k == n:
             break
-        # Plant step with the torque and the step's process noise held.
+        # Plant step with the applied torque and the step's process noise held.
         a_v = accel_std[0] * draw_process[k, 0]
         a_w = accel_std[1] * draw_process[k, 1]
         if physics:
             x, y, th, v, w = mujoco_advance(
-                plant,
-                p_qpos,
-                p_qvel,
-                p_ctrl,
-                p_xfrc,
-                t,
-                dt,
-                command[4],
-                command[5],
-                a_v,
-                a_w,
-                robot,
-                dist,
+                plant, p_qpos, p_qvel, p_ctrl, p_xfrc, t, dt, app_r, app_l, a_v, a_w, robot, dist
             )
             moved = (x, y, th, v, w, z[5])
         else:
             moved = integrate_step(
-                sim.integrator,
-                t,
-                z,
-                dt,
-                command[4],
-                command[5],
-                a_v,
-                a_w,
-                robot,
-                gains,
-                ref,
-                dist,
+                sim.integrator, t, z, dt, app_r, app_l, a_v, a_w, robot, gains, ref, dist,
                 sim.mode,
             )
-        z = _next_state(moved, z[5], error[0], dt, gains, sim.mode)
+        z = _next_state(moved, z[5], e_held, dt, gains, sim.mode)
         if not _finite(z):
-            return k + 1
-    return n + 1
+            _store(sz, z, law, e_held, hold, held)
+            return False, k + 1
+    _store(sz, z, law, e_held, hold, held)
+    return False, n + 1
+
+
+@njit(cache=True, inline="always")
+def _store(sz, z, law, e_held, hold, held):
+    """Write the loop-carried scalars back into the state's arrays when a stretch ends."""
+    for i in range(6):
+        sz[i] = z[i]
+    law[0] = e_held
+    for i in range(5):
+        hold[i] = held[i]
+
+
+@njit(cache=True, nogil=True)
+def run_loop(inputs, draws, log):
+    """A whole run of a compiled law in one call: :func:`run_stretch` from t = 0.
+
+    Parameters
+    ----------
+    inputs : LoopInputs
+        The run's configuration, initial state and plant; ``gains.kind`` a compiled law.
+    draws : NoiseDraws
+        The run's random numbers, one row per step.
+    log : ndarray, shape (n_steps + 1, N_COLUMNS)
+        Output, columns as ``neurotrack.layout.COLUMNS``; row k is t_k = k·dt.
+
+    Returns
+    -------
+    int
+        Rows written: ``n_steps + 1``, or fewer if the state became non-finite; 0 for a
+        Python controller, which this loop cannot call (use ``neurotrack.simulate``).
+    """
+    stopped, k = run_stretch(inputs, draws, log, initial_state(inputs, draws), 0, False)
+    return 0 if stopped else k

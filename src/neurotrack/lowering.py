@@ -8,11 +8,14 @@ numbers.  Every kind name becomes its registry code here.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from scipy.stats import chi2
 
+from neurotrack.actuators import Actuator
+from neurotrack.control.lqr import GainSchedule, gain_schedule
 from neurotrack.control.tracking_error import wrap_angle
 from neurotrack.estimation.noise_model import input_error_rates
 from neurotrack.estimation.pose_model import ANGLE
@@ -22,7 +25,9 @@ from neurotrack.params import (
     CONTROLLER,
     DISTURBANCE,
     ESTIMATOR,
+    HOLD,
     INTEGRATOR,
+    LQR,
     MODE,
     PLANT,
     PLANT_MUJOCO,
@@ -36,7 +41,7 @@ from neurotrack.params import (
     ideal_plant,
 )
 from neurotrack.plants.mujoco import chassis_state
-from neurotrack.reference import reference_from_config
+from neurotrack.reference import reference_from_config, reference_state
 from neurotrack.sensors import SensorParams, draw_noise, noise_generators
 
 VARIANCE_FLOOR = 1e-12
@@ -165,6 +170,51 @@ def estimator_inputs(scenario, robot: Robot):
     return est, twist, pose, accel
 
 
+_NO_SCHEDULE = GainSchedule(np.zeros(1), np.zeros(1), np.zeros((1, 1, 2, 3)), 1.0)
+"""The placeholder schedule of the laws other than lqr (one record type for every law)."""
+
+SCHEDULE_SAMPLE = 0.05
+"""Spacing of the reference samples the LQR schedule's ranges are taken from, s."""
+
+
+def lqr_schedule(reference, duration: float, config) -> GainSchedule:
+    """The LQR gain schedule over the (v_d, ω_d) the run's reference goes through.
+
+    The reference is sampled every ``SCHEDULE_SAMPLE`` s over [0, duration]; the ranges of
+    max(v_d, v_floor) and ω_d, widened by 5 % of their width, span the grid of
+    ``neurotrack.control.lqr.gain_schedule`` (an axis of zero width gets one node, so a
+    circle's or a line's gain is exact). Cached: a batch or a benchmark builds it once.
+
+    Parameters
+    ----------
+    reference : neurotrack.params.Reference
+    duration : float
+        Run length, s.
+    config : neurotrack.scenario.schema.LqrConfig
+
+    Returns
+    -------
+    GainSchedule
+    """
+    times = np.arange(0.0, duration + SCHEDULE_SAMPLE, SCHEDULE_SAMPLE)
+    states = np.array([reference_state(reference, min(t, duration))[3:5] for t in times])
+    v = np.maximum(states[:, 0], config.v_floor)
+    bounds = []
+    for values in (v, states[:, 1]):
+        lo, hi = float(values.min()), float(values.max())
+        pad = 0.05 * (hi - lo)
+        bounds.append((lo - pad, hi + pad))
+    v_lo = max(bounds[0][0], config.v_floor)
+    return _cached_schedule(
+        (v_lo, bounds[0][1]), bounds[1], tuple(config.q), tuple(config.r), float(config.v_floor)
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_schedule(v_range, w_range, q, r, v_floor) -> GainSchedule:
+    return gain_schedule(v_range, w_range, list(q), list(r), v_floor=v_floor)
+
+
 def kernel_inputs(scenario, draw: bool = True, physics=None):
     """Translate a validated scenario into the compiled loop's arguments.
 
@@ -194,6 +244,7 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
     robot = Robot(
         float(rb.mass), float(rb.inertia), float(rb.wheel_radius), float(rb.half_track), limit
     )
+    pp = ct.pure_pursuit
     gains = Gains(
         CONTROLLER.code(ct.kind),
         float(ct.c1),
@@ -204,7 +255,35 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
         float(ct.a1),
         float(ct.b1),
         float(ct.d1),
+        int(scenario.control_period_steps),
+        HOLD.code(ct.hold),
+        float(ct.v_min),
+        float(ct.v_max),
+        float(ct.omega_max),
+        float(ct.accel_max),
+        float(ct.angular_accel_max),
+        float(pp.lookahead_time),
+        float(pp.lookahead_min),
+        float(pp.lookahead_max),
+        float(pp.min_radius),
+        float(pp.regulated_min_speed),
+        float(pp.speed_gain),
+        float(pp.filter_time),
     )
+    reference = reference_from_config(scenario.reference)
+    ac = scenario.actuator
+    actuator = Actuator(
+        float(ac.dead_band),
+        float(ac.gain),
+        int(scenario.actuator_delay_steps),
+        float(ac.time_constant),
+        limit,
+        math.inf if ac.wheel_speed_limit is None else float(ac.wheel_speed_limit),
+    )
+    if gains.kind == LQR:
+        schedule = lqr_schedule(reference, float(sm.duration), ct.lqr)
+    else:
+        schedule = _NO_SCHEDULE
     dist = Disturbance(
         DISTURBANCE.code(ds.kind),
         float(ds.force),
@@ -242,7 +321,7 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
     inputs = LoopInputs(
         robot,
         gains,
-        reference_from_config(scenario.reference),
+        reference,
         dist,
         sim,
         est,
@@ -251,5 +330,7 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
         accel,
         z0,
         plant,
+        actuator,
+        schedule,
     )
     return inputs, draws

@@ -1,18 +1,26 @@
 """One closed-loop run of a scenario: lower it, run the compiled loop, check the outcome.
 
 The loop itself is ``neurotrack.loop``; the scenario → records translation is
-``neurotrack.lowering``.
+``neurotrack.lowering``. A compiled law's run is one call of the loop; a Python
+controller's (``controller.kind = "mpc"`` or ``"python"``) is the loop run in stretches
+between its update steps, with the controller asked for its command at each
+(:func:`run_controlled`).
 """
 
 from __future__ import annotations
 
+import importlib
+import math
+
 import numpy as np
 
-from neurotrack.errors import RunError
+from neurotrack.control.mpc import Mpc
+from neurotrack.control.protocol import Controller, Estimate, ReferenceState
+from neurotrack.errors import InputError, RunError
 from neurotrack.layout import N_COLUMNS
-from neurotrack.loop import run_loop
+from neurotrack.loop import initial_state, run_loop, run_stretch
 from neurotrack.lowering import kernel_inputs
-from neurotrack.params import PLANT, PLANT_MUJOCO
+from neurotrack.params import PLANT, PLANT_MUJOCO, PYTHON, is_external
 from neurotrack.plants.mujoco import build_plant
 from neurotrack.result import Result
 
@@ -21,13 +29,101 @@ class SimulationError(RunError):
     """The closed loop produced a non-finite state (a diverging run)."""
 
 
-def simulate(scenario) -> Result:
+def controller_for(scenario) -> Controller:
+    """A fresh Python controller for a scenario of ``controller.kind`` "mpc" or "python".
+
+    ``mpc`` is ``neurotrack.control.mpc.Mpc``; ``python`` builds the class named by
+    ``controller.spec`` (``"module:Class"``) with no arguments.
+
+    Raises
+    ------
+    neurotrack.errors.InputError
+        A spec whose module or class cannot be found, or whose class does not follow
+        :class:`neurotrack.control.protocol.Controller`.
+    """
+    kind = scenario.controller.kind
+    if kind == "mpc":
+        return Mpc()
+    spec = scenario.controller.spec
+    if spec is None:
+        raise InputError(
+            'controller.kind = "python" needs controller.spec = "module:Class", or a '
+            "controller object passed to neurotrack.simulate(scenario, controller=...)"
+        )
+    module_name, class_name = spec.split(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise InputError(f"controller.spec {spec!r}: cannot import {module_name!r}: {exc}") from None
+    cls = getattr(module, class_name, None)
+    if cls is None:
+        raise InputError(f"controller.spec {spec!r}: {module_name!r} has no {class_name!r}")
+    controller = cls()
+    if not isinstance(controller, Controller):
+        raise InputError(
+            f"controller.spec {spec!r}: {class_name} needs the methods reset(scenario) and "
+            "command(t, estimate, reference) (neurotrack.control.protocol.Controller)"
+        )
+    return controller
+
+
+def run_controlled(scenario, inputs, draws, log, controller: Controller) -> int:
+    """Run the loop in stretches, asking ``controller`` for the command at each update.
+
+    Parameters
+    ----------
+    scenario : neurotrack.scenario.Scenario
+        Given to ``controller.reset``.
+    inputs, draws, log
+        As for :func:`neurotrack.loop.run_loop`; ``inputs.gains.kind`` is a Python kind.
+    controller : Controller
+
+    Returns
+    -------
+    int
+        Rows written, as :func:`neurotrack.loop.run_loop`.
+
+    Raises
+    ------
+    SimulationError
+        The controller returned something other than four finite numbers.
+    """
+    controller.reset(scenario)
+    state = initial_state(inputs, draws)
+    dt = inputs.sim.dt
+    stopped, k = run_stretch(inputs, draws, log, state, 0, False)
+    while stopped:
+        p = state.pause
+        t = k * dt
+        command = controller.command(
+            t,
+            Estimate(float(p[5]), float(p[6]), float(p[7]), float(p[8]), float(p[9])),
+            ReferenceState(*(float(v) for v in p[10:17])),
+        )
+        try:
+            values = [float(v) for v in command]
+        except (TypeError, ValueError):
+            values = []
+        if len(values) != 4 or not all(math.isfinite(v) for v in values):
+            raise SimulationError(
+                f"the controller's command at t = {t:.6g} s is {command!r}; it must be four "
+                "finite numbers (v, omega, v_dot, omega_dot)"
+            )
+        state.command[:] = values
+        stopped, k = run_stretch(inputs, draws, log, state, k, True)
+    return k
+
+
+def simulate(scenario, controller: Controller | None = None) -> Result:
     """Run one closed-loop simulation.
 
     Parameters
     ----------
     scenario : neurotrack.scenario.Scenario
         A validated scenario (see :func:`neurotrack.load_scenario`).
+    controller : Controller, optional
+        A Python controller to run instead of ``controller.kind``'s law (the scenario's
+        ``controller.rate`` and ``hold`` still apply); see ``neurotrack.control.protocol``.
 
     Returns
     -------
@@ -49,7 +145,14 @@ def simulate(scenario) -> Result:
     inputs, draws = kernel_inputs(scenario, physics=physics)
     dt, n_rows = inputs.sim.dt, inputs.sim.n_steps + 1
     log = np.full((n_rows, N_COLUMNS), np.nan)
-    rows = run_loop(inputs, draws, log)
+    if controller is not None:
+        inputs = inputs._replace(gains=inputs.gains._replace(kind=PYTHON))
+    elif is_external(inputs.gains.kind):
+        controller = controller_for(scenario)
+    if controller is not None:
+        rows = run_controlled(scenario, inputs, draws, log, controller)
+    else:
+        rows = run_loop(inputs, draws, log)
     if physics is not None and physics.unstable():
         raise SimulationError(
             "the MuJoCo simulation became unstable (non-finite acceleration); try a larger "

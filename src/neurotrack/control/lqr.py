@@ -212,3 +212,78 @@ def lqr_command(k, e_d, e_l, e_theta, v_d, omega_d):
     v_r = v_d * math.cos(e_theta) - (k[0, 0] * e_d + k[0, 1] * e_l + k[0, 2] * s)
     omega_r = omega_d - (k[1, 0] * e_d + k[1, 1] * e_l + k[1, 2] * s)
     return v_r, omega_r
+
+
+@njit(cache=True)
+def _cell_slope(axis, x):
+    """Cell of :func:`_cell` and d(weight)/dx: 1/h inside the axis, 0 where x is clamped."""
+    i0, i1, w = _cell(axis, x)
+    n = axis.size
+    if n == 1 or x <= axis[0] or x >= axis[n - 1]:
+        return i0, i1, w, 0.0
+    return i0, i1, w, 1.0 / (axis[i1] - axis[i0])
+
+
+@njit(cache=True)
+def _entry(gain, row, col, cell):
+    """One entry of the interpolated K and of K̇ (see :func:`lqr_law`)."""
+    i0, i1, j0, j1, tv, tw, sv, sw, vd_dot, wd_dot = cell
+    g00 = gain[i0, j0, row, col]
+    g01 = gain[i0, j1, row, col]
+    g10 = gain[i1, j0, row, col]
+    g11 = gain[i1, j1, row, col]
+    lo = (1.0 - tw) * g00 + tw * g01
+    hi = (1.0 - tw) * g10 + tw * g11
+    dk_dw = ((1.0 - tv) * (g01 - g00) + tv * (g11 - g10)) * sw
+    return (1.0 - tv) * lo + tv * hi, (hi - lo) * sv * vd_dot + dk_dw * wd_dot
+
+
+@njit(cache=True)
+def _row(gain, row, cell, s):
+    """K_row·s and d(K_row·s)/dt for s = (s, ṡ) = (e_D, e_L, sin e_θ, ė_D, ė_L, cos e_θ ė_θ)."""
+    k0, kd0 = _entry(gain, row, 0, cell)
+    k1, kd1 = _entry(gain, row, 1, cell)
+    k2, kd2 = _entry(gain, row, 2, cell)
+    u = k0 * s[0] + k1 * s[1] + k2 * s[2]
+    return u, kd0 * s[0] + kd1 * s[1] + kd2 * s[2] + k0 * s[3] + k1 * s[4] + k2 * s[5]
+
+
+@njit(cache=True)
+def lqr_law(
+    v_axis, w_axis, gain, v_floor, e_d, e_l, e_theta, de_d, de_l, de_theta, v_d, w_d, vd_dot, wd_dot
+):
+    """Scheduled LQR command and its analytic rate (report eqs. 33, 34 linearised).
+
+    v_r = v_d cos e_θ − K₁(v_d, ω_d)·s,  ω_r = ω_d − K₂(v_d, ω_d)·s,  s = [e_D, e_L, sin e_θ];
+    v̇_r = v̇_d cos e_θ − v_d sin e_θ ė_θ − K̇₁·s − K₁·ṡ,  ω̇_r = ω̇_d − K̇₂·s − K₂·ṡ, with
+    ṡ = [ė_D, ė_L, cos e_θ ė_θ] and K̇ = ∂K/∂v_d v̇_d + ∂K/∂ω_d ω̇_d, the partials of the
+    bilinear interpolant (constant in a cell, 0 on a clamped axis or below ``v_floor``).
+
+    Parameters
+    ----------
+    v_axis, w_axis, gain, v_floor
+        The fields of a :class:`GainSchedule` (arrays passed apart, as the loop holds them).
+    e_d, e_l, e_theta : float
+        Tracking error (33), m, m, rad.
+    de_d, de_l, de_theta : float
+        Its rate (34) at the estimated twist, m/s, m/s, rad/s.
+    v_d, w_d, vd_dot, wd_dot : float
+        Reference twist and its rate, m/s, rad/s, m/s², rad/s².
+
+    Returns
+    -------
+    tuple of 4 float
+        (v_r, ω_r, v̇_r, ω̇_r) in m/s, rad/s, m/s², rad/s².
+    """
+    i0, i1, tv, sv = _cell_slope(v_axis, max(v_d, v_floor))
+    j0, j1, tw, sw = _cell_slope(w_axis, w_d)
+    sn, cs = math.sin(e_theta), math.cos(e_theta)
+    cell = (i0, i1, j0, j1, tv, tw, sv, sw, vd_dot, wd_dot)
+    s = (e_d, e_l, sn, de_d, de_l, cs * de_theta)
+    u0, du0 = _row(gain, 0, cell, s)
+    u1, du1 = _row(gain, 1, cell, s)
+    v_r = v_d * cs - u0
+    w_r = w_d - u1
+    vr_dot = vd_dot * cs - v_d * sn * de_theta - du0
+    wr_dot = wd_dot - du1
+    return v_r, w_r, vr_dot, wr_dot

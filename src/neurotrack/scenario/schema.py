@@ -49,6 +49,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 from neurotrack.params import (
     CONTROLLER,
     DISTURBANCE,
+    HOLD,
     ESTIMATOR,
     INTEGRATOR,
     MODE,
@@ -161,6 +162,7 @@ Matrix3PD = Annotated[
 # The allowed names of each kind, in its registry's order (the order messages list them).
 # Built at run time, so a type checker cannot read them: annotations using them carry an ignore.
 ControllerKind = CONTROLLER.literal()
+HoldKind = HOLD.literal()
 EstimatorKind = ESTIMATOR.literal()
 VelocityFilterKind = VELOCITY_FILTER.literal()
 DisturbanceKind = DISTURBANCE.literal()
@@ -326,13 +328,109 @@ class InitialConfig(BaseModel):
     twist: Vec2 = Field(default_factory=_zeros(2), description="[v, ω], m/s, rad/s")
 
 
+_Positive3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
+_Positive2 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=2, max_length=2)]
+
+
+class PurePursuitConfig(BaseModel):
+    """Regulated pure pursuit (Nav2's Regulated Pure Pursuit, adapted to a timed reference).
+
+    Defaults: the Nav2 controller's documented defaults for the look-ahead and the
+    regulation; the along-track gain equals C1 and the filter time is a quarter of 1/C4.
+    """
+
+    model_config = _CONFIG
+
+    lookahead_time: float = Field(
+        1.5, gt=0, description="T_L, look-ahead time: L_d = clamp(T_L·v_d, L_min, L_max), s"
+    )
+    lookahead_min: float = Field(0.3, gt=0, description="L_min, shortest look-ahead, m")
+    lookahead_max: float = Field(0.9, gt=0, description="L_max, longest look-ahead, m")
+    min_radius: float = Field(
+        0.9, ge=0, description="r_min, turn radius below which the speed is scaled down, m"
+    )
+    regulated_min_speed: float = Field(
+        0.25, ge=0, description="speed floor of the curvature regulation, m/s"
+    )
+    speed_gain: float = Field(
+        2.0, ge=0, description="k_s, speed added per metre the robot lags the reference, 1/s"
+    )
+    filter_time: float = Field(
+        0.05,
+        gt=0,
+        description="τ_f, time constant of the command filter giving the command rates, s; "
+        ">= the control period",
+    )
+
+    @model_validator(mode="after")
+    def _lookahead_range(self) -> PurePursuitConfig:
+        if self.lookahead_min > self.lookahead_max:
+            raise ValueError(
+                f"lookahead_min ({_fmt(self.lookahead_min)} m) must be <= lookahead_max "
+                f"({_fmt(self.lookahead_max)} m)"
+            )
+        return self
+
+
+class LqrConfig(BaseModel):
+    """LQR on the linearised error dynamics (34), gains scheduled on (v_d, ω_d)."""
+
+    model_config = _CONFIG
+
+    q: _Positive3 = Field(
+        default_factory=lambda: [4.0, 6.25, 1.0],
+        description="diagonal of Q on [e_D, e_L, sin e_θ], 1/m², 1/m², dimensionless; each > 0",
+    )
+    r: _Positive2 = Field(
+        default_factory=lambda: [1.0, 1.0],
+        description="diagonal of R on the inputs [δv, δω], s²/m², s²/rad²; each > 0",
+    )
+    v_floor: float = Field(
+        0.05,
+        gt=0,
+        description="smallest reference speed the gain is computed at, m/s (at v_d = ω_d = 0 "
+        "the error dynamics are not controllable)",
+    )
+
+
+class MpcConfig(BaseModel):
+    """Linear time-varying MPC on the error dynamics (34), solved by OSQP."""
+
+    model_config = _CONFIG
+
+    horizon: int = Field(30, ge=2, le=200, description="N, number of stages of the horizon")
+    step: float = Field(0.05, gt=0, description="T_m, length of a stage, s")
+    q: _Positive3 = Field(
+        default_factory=lambda: [4.0, 6.25, 1.0],
+        description="diagonal of the stage cost Q on [e_D, e_L, e_θ], 1/m², 1/m², 1/rad²",
+    )
+    r: _Positive2 = Field(
+        default_factory=lambda: [1.0, 1.0],
+        description="diagonal of the stage cost R on [δv, δω], s²/m², s²/rad²",
+    )
+    eps_abs: float = Field(
+        1e-4, gt=0, lt=1, description="OSQP absolute and relative tolerance, dimensionless"
+    )
+    max_iter: int = Field(4000, ge=10, le=1_000_000, description="OSQP iteration limit")
+
+
 class ControllerConfig(BaseModel):
-    """Kinematic law and its gains (report eqs. 45-46, 49-51) and torque-law gains (55-56)."""
+    """Kinematic law and its gains (report eqs. 45-46, 49-51) and torque-law gains (55-56).
+
+    ``kind`` picks the law that gives (v_r, ω_r, v̇_r, ω̇_r): the paper's two, or one a
+    benchmark compares them with; every law's command goes through the same torque law
+    (55, 56). Each of the others has its own table (``[controller.pure_pursuit]``,
+    ``[controller.lqr]``, ``[controller.mpc]``). The bounds ``v_min`` … ``angular_accel_max``
+    are used by pure_pursuit (speed, turn rate) and mpc (all); the backstepping laws and
+    the LQR are unbounded, as in the paper.
+    """
 
     model_config = _CONFIG
 
     kind: ControllerKind = Field(  # type: ignore[valid-type]
-        "bioinspired", description="kinematic law: bioinspired (49-51) or conventional (45-46)"
+        "bioinspired",
+        description="kinematic law: bioinspired (49-51), conventional (45-46), "
+        "pure_pursuit, lqr, mpc, or python (a class named by spec)",
     )
     c1: float = Field(2.0, gt=0, description="C1, driving-error gain of the conventional law, 1/s")
     c2: float = Field(5.0, gt=0, description="C2, lateral-error gain, 1/m²")
@@ -342,6 +440,37 @@ class ControllerConfig(BaseModel):
     a1: float = Field(2.0, gt=0, description="A1, passive decay rate of the shunting neuron, 1/s")
     b1: float = Field(4.0, gt=0, description="B1, upper bound of the shunting state v_s, m/s")
     d1: float = Field(4.0, gt=0, description="D1, lower bound (as -D1) of the shunting state, m/s")
+    rate: float | None = Field(
+        None,
+        gt=0,
+        description="control rate of the kinematic law, Hz; 1/(rate·dt) must be a whole "
+        "number; None: every step",
+    )
+    hold: HoldKind = Field(  # type: ignore[valid-type]
+        "ramp",
+        description="command between updates: ramp (it moves on at its rates) or zero (held "
+        "constant, rates read as 0)",
+    )
+    v_min: float = Field(
+        0.0, description="lowest linear command, m/s (pure_pursuit, mpc); < v_max"
+    )
+    v_max: float = Field(1.0, gt=0, description="highest linear command, m/s (pure_pursuit, mpc)")
+    omega_max: float = Field(
+        2.5, gt=0, description="bound of |ω_r|, rad/s (pure_pursuit, mpc)"
+    )
+    accel_max: float = Field(2.5, gt=0, description="bound of |v̇_r|, m/s² (mpc)")
+    angular_accel_max: float = Field(3.2, gt=0, description="bound of |ω̇_r|, rad/s² (mpc)")
+    spec: str | None = Field(
+        None,
+        description='the Python controller of kind = "python", as "module:Class" (the class '
+        "is built with no arguments and follows neurotrack.control.protocol.Controller); "
+        "None: the controller object given to neurotrack.simulate",
+    )
+    pure_pursuit: PurePursuitConfig = Field(
+        default_factory=PurePursuitConfig, description="gains of pure_pursuit"
+    )
+    lqr: LqrConfig = Field(default_factory=LqrConfig, description="weights of lqr")
+    mpc: MpcConfig = Field(default_factory=MpcConfig, description="settings of mpc")
 
     @model_validator(mode="after")
     def _warn_unequal_bounds(self) -> ControllerConfig:
@@ -355,6 +484,46 @@ class ControllerConfig(BaseModel):
                 stacklevel=2,
             )
         return self
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ControllerConfig:
+        if self.v_min >= self.v_max:
+            raise ValueError(
+                f"v_min ({_fmt(self.v_min)} m/s) must be < v_max ({_fmt(self.v_max)} m/s)"
+            )
+        if self.spec is not None and (self.spec.count(":") != 1 or not all(self.spec.split(":"))):
+            raise ValueError(f'spec must read "module:Class" (got {self.spec!r})')
+        return self
+
+
+class ActuatorConfig(BaseModel):
+    """The actuator between the torque law and the wheels, the same for every controller.
+
+    Per wheel, in this order: dead-band → gain → transport delay → first-order lag →
+    torque limit (``robot.torque_limit``) intersected with a DC-motor torque-speed
+    envelope. Every element is off by default.
+    """
+
+    model_config = _CONFIG
+
+    dead_band: float = Field(
+        0.0, ge=0, description="δ, commands with |τ| <= δ give no torque, N·m; 0: none"
+    )
+    gain: float = Field(
+        1.0, gt=0, description="g, applied/commanded torque (torque-constant error); 1: none"
+    )
+    delay: float = Field(
+        0.0, ge=0, description="transport delay, s; a whole number of steps; 0: none"
+    )
+    time_constant: float = Field(
+        0.0, ge=0, description="τ_m, first-order lag of the motor and driver, s; 0: none"
+    )
+    wheel_speed_limit: float | None = Field(
+        None,
+        gt=0,
+        description="φ̇₀, no-load wheel speed of the torque-speed envelope, rad/s; needs "
+        "robot.torque_limit; None: none",
+    )
 
 
 class EstimatorConfig(BaseModel):
@@ -663,6 +832,9 @@ class Scenario(BaseModel):
     controller: ControllerConfig = Field(
         default_factory=ControllerConfig, description="control laws and gains"
     )
+    actuator: ActuatorConfig = Field(
+        default_factory=ActuatorConfig, description="actuator between torque law and wheels"
+    )
     estimator: EstimatorConfig = Field(
         default_factory=EstimatorConfig, description="state estimator"
     )
@@ -692,6 +864,8 @@ class Scenario(BaseModel):
             *self._rates_fit_the_step(),
             *self._latencies_fit_the_run(),
             *self._physics_fits_the_robot(),
+            *self._controller_fits_the_loop(),
+            *self._actuator_fits_the_robot(),
         ]
         if problems:
             raise ValidationError.from_exception_data(
@@ -786,10 +960,103 @@ class Scenario(BaseModel):
             )
         return problems
 
+    def _controller_fits_the_loop(self) -> list[_Problem]:
+        ct, dt, problems = self.controller, self.sim.dt, []
+        if ct.rate is not None and not _whole_steps(ct.rate, dt):
+            examples = ", ".join(f"{1.0 / (m * dt):.6g}" for m in (1, 2, 4, 5, 10))
+            problems.append(
+                _Problem(
+                    "controller.rate",
+                    f"1/(rate·dt) = {1.0 / (ct.rate * dt):.6g} steps per update; it must be a "
+                    f"whole number >= 1; e.g. {examples} Hz for dt = {dt:g} s",
+                    ct.rate,
+                )
+            )
+        stateless = ("bioinspired", "conventional")
+        if self.sim.mode == "kinematic" and ct.kind not in stateless:
+            problems.append(
+                _Problem(
+                    "controller.kind",
+                    "the kinematic loop evaluates the law inside the integrator, so it takes "
+                    f"only {', '.join(stateless)} (got {_fmt(ct.kind)})",
+                    ct.kind,
+                )
+            )
+        if self.sim.mode == "kinematic" and self.control_period_steps != 1:
+            problems.append(
+                _Problem(
+                    "controller.rate",
+                    "the kinematic loop runs the law continuously; unset controller.rate",
+                    ct.rate,
+                )
+            )
+        period = self.control_period_steps * dt
+        if ct.kind == "pure_pursuit" and ct.pure_pursuit.filter_time < period * (1 - 1e-9):
+            problems.append(
+                _Problem(
+                    "controller.pure_pursuit.filter_time",
+                    f"must be >= the control period ({_fmt(period)} s), or the command filter "
+                    "overshoots",
+                    ct.pure_pursuit.filter_time,
+                )
+            )
+        return problems
+
+    def _actuator_fits_the_robot(self) -> list[_Problem]:
+        act, dt, problems = self.actuator, self.sim.dt, []
+        if act.delay > 0:
+            steps = act.delay / dt
+            if abs(steps - round(steps)) > 1e-9 * max(steps, 1.0):
+                problems.append(
+                    _Problem(
+                        "actuator.delay",
+                        f"delay / dt = {steps:.6g} steps; it must be a whole number "
+                        f"(a multiple of dt = {dt:g} s)",
+                        act.delay,
+                    )
+                )
+            elif round(steps) >= self.n_steps:
+                problems.append(
+                    _Problem(
+                        "actuator.delay",
+                        f"must be shorter than the run ({_fmt(self.sim.duration)} s)",
+                        act.delay,
+                    )
+                )
+        if act.wheel_speed_limit is not None and self.robot.torque_limit is None:
+            problems.append(
+                _Problem(
+                    "actuator.wheel_speed_limit",
+                    "the torque-speed envelope scales the stall torque robot.torque_limit; set "
+                    "robot.torque_limit too",
+                    act.wheel_speed_limit,
+                )
+            )
+        if self.sim.mode == "kinematic" and act != ActuatorConfig():
+            problems.append(
+                _Problem(
+                    "actuator",
+                    "the kinematic loop has no torques; leave [actuator] at its defaults",
+                    act.model_dump(),
+                )
+            )
+        return problems
+
     @property
     def n_steps(self) -> int:
         """Number of steps of the run, round(duration / dt)."""
         return self.sim.n_steps
+
+    @property
+    def control_period_steps(self) -> int:
+        """Steps between two updates of the kinematic law, 1/(rate·dt); 1 when rate is None."""
+        rate = self.controller.rate
+        return 1 if rate is None else max(1, round(1.0 / (rate * self.sim.dt)))
+
+    @property
+    def actuator_delay_steps(self) -> int:
+        """Transport delay of the actuator in steps, round(delay / dt)."""
+        return round(self.actuator.delay / self.sim.dt)
 
     @property
     def twist_period_steps(self) -> int:

@@ -100,13 +100,16 @@ def scenario_to_toml(scenario: Scenario) -> str:
     str
         TOML text, one table per section; matrices are written as lists of rows.
     """
-    data = _toml_data(scenario)
     lines = ["# neurotrack scenario with every setting resolved"]
-    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
-    for key, value in data.items():
-        if key not in tables:
-            lines.append(f"{key} = {toml_value(value)}")
-    for name, table in tables.items():
-        lines.append(f"\n[{name}]")
-        lines.extend(f"{key} = {toml_value(value)}" for key, value in table.items())
+    _table_lines(_toml_data(scenario), "", lines)
     return "\n".join(lines) + "\n"
+
+
+def _table_lines(data: dict[str, Any], name: str, lines: list[str]) -> None:
+    """Append a table's keys, then its sub-tables as ``[name.sub]`` headers, to ``lines``."""
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    lines.extend(f"{key} = {toml_value(value)}" for key, value in data.items() if key not in tables)
+    for key, table in tables.items():
+        path = f"{name}.{key}" if name else key
+        lines.append(f"\n[{path}]")
+        _table_lines(table, path, lines)
