@@ -114,8 +114,16 @@ METRIC_UNITS = {
     "nis_mean": "—",
     "rejected_readings": "count",
     "covariance_repairs": "count",
+    "cross_track_rmse": "m",
+    "cross_track_max": "m",
+    "along_track_rmse": "m",
+    "position_iae": "m·s",
+    "v_cmd_jerk_rms": "m/s³",
+    "torque_saturation_fraction": "—",
 }
-"""Every metric of a run with its unit, in the order of a metric vector."""
+"""Every metric of a run with its unit, in the order of a metric vector.
+
+New metrics go at the end, so that the index of every existing metric stays the same."""
 
 METRIC_NAMES = tuple(METRIC_UNITS)
 N_METRICS = len(METRIC_NAMES)
@@ -147,3 +155,9 @@ M_NEES_MEAN = METRIC_INDEX["nees_mean"]
 M_NIS_MEAN = METRIC_INDEX["nis_mean"]
 M_REJECTED_READINGS = METRIC_INDEX["rejected_readings"]
 M_COVARIANCE_REPAIRS = METRIC_INDEX["covariance_repairs"]
+M_CROSS_TRACK_RMSE = METRIC_INDEX["cross_track_rmse"]
+M_CROSS_TRACK_MAX = METRIC_INDEX["cross_track_max"]
+M_ALONG_TRACK_RMSE = METRIC_INDEX["along_track_rmse"]
+M_POSITION_IAE = METRIC_INDEX["position_iae"]
+M_V_CMD_JERK_RMS = METRIC_INDEX["v_cmd_jerk_rms"]
+M_TORQUE_SATURATION_FRACTION = METRIC_INDEX["torque_saturation_fraction"]

@@ -1,5 +1,6 @@
-"""Numbers that summarise a run: tracking accuracy, start-up jump, effort, settling, and
-the estimators' accuracy and health.
+"""Numbers that summarise a run: tracking accuracy, start-up jump, effort, settling, the
+estimators' accuracy and health, and the figures users of other trackers report (cross- and
+along-track error, IAE, command jerk, torque saturation).
 
 One compiled implementation, :func:`metric_vector`, serves both a single run
 (:meth:`neurotrack.result.Result.metrics`) and every robot of a batch
@@ -22,9 +23,11 @@ from neurotrack.layout import (
     C_NIS,
     C_REJ,
     C_REP,
+    C_SAT,
     C_T,
     C_TH,
     C_THH,
+    C_THR,
     C_TL,
     C_TR,
     C_V,
@@ -35,17 +38,22 @@ from neurotrack.layout import (
     C_WH,
     C_X,
     C_XH,
+    C_XR,
     C_Y,
     C_YH,
+    C_YR,
     C_ZTH,
     C_ZV,
     C_ZW,
     C_ZX,
     C_ZY,
     COUNT_METRICS,
+    M_ALONG_TRACK_RMSE,
     M_ANGULAR_VELOCITY_JUMP,
     M_CONTROL_EFFORT,
     M_COVARIANCE_REPAIRS,
+    M_CROSS_TRACK_MAX,
+    M_CROSS_TRACK_RMSE,
     M_FINAL_POSITION_ERROR,
     M_HEADING_RMSE,
     M_MAX_POSITION_ERROR,
@@ -55,9 +63,12 @@ from neurotrack.layout import (
     M_PEAK_TORQUE,
     M_PEAK_V_CMD,
     M_POSE_ESTIMATE_RMSE,
+    M_POSITION_IAE,
     M_POSITION_RMSE,
     M_REJECTED_READINGS,
     M_SETTLING_TIME,
+    M_TORQUE_SATURATION_FRACTION,
+    M_V_CMD_JERK_RMS,
     M_VELOCITY_JUMP,
     METRIC_NAMES,
     METRIC_UNITS,
@@ -112,6 +123,19 @@ def metric_vector(log, dt, v0, w0, settling_tolerance, out):
       error against the truth at arrival; mean NEES over the rows where it is defined,
       mean NIS over the pose readings processed; totals of rejected readings and of
       covariance repairs.
+    - ``cross_track_rmse``, ``cross_track_max``, ``along_track_rmse``: the position error
+      e_x = x_ref − x, e_y = y_ref − y split in the reference's frame,
+      e_at = cos θ_d e_x + sin θ_d e_y (along the path, positive when the robot lags) and
+      e_ct = −sin θ_d e_x + cos θ_d e_y (lateral, positive when the path is on the robot's
+      left); RMS over all rows and max |e_ct|. The reference's frame, not the robot's of
+      (33), so that a heading error does not turn a lag into a lateral error;
+      e_ct² + e_at² = e_D² + e_L², and e_ct = e_L + O(e_θ).
+    - ``position_iae`` = ∫ √(e_D² + e_L²) dt by the trapezoid rule over the rows, m·s.
+    - ``v_cmd_jerk_rms``: RMS over k = 1 … T−2 of the second difference
+      (v_cmd[k+1] − 2 v_cmd[k] + v_cmd[k−1])/dt²; NaN with fewer than 3 rows. The
+      start-up jump is ``velocity_jump``'s: the first difference is not taken from v0.
+    - ``torque_saturation_fraction``: the mean of the column ``saturated`` (0/1) over the
+      steps applied (rows 0 … T−2); NaN in the kinematic mode, whose ``saturated`` is NaN.
 
     Parameters
     ----------
@@ -128,6 +152,15 @@ def metric_vector(log, dt, v0, w0, settling_tolerance, out):
     """
     n = log.shape[0]
     sum_pos = 0.0
+    sum_ct = 0.0
+    sum_at = 0.0
+    max_ct = 0.0
+    sum_abs_pos = 0.0
+    sum_jerk = 0.0
+    v_back1 = 0.0
+    v_back2 = 0.0
+    saturated = 0.0
+    saturated_nan = False
     sum_th = 0.0
     max_pos = 0.0
     jump_v = 0.0
@@ -154,6 +187,19 @@ def metric_vector(log, dt, v0, w0, settling_tolerance, out):
         sum_pos += pos * pos
         sum_th += row[C_ETH] * row[C_ETH]
         max_pos = max(max_pos, pos)
+        sum_abs_pos += pos
+        e_x, e_y = row[C_XR] - x, row[C_YR] - y
+        c, s = math.cos(row[C_THR]), math.sin(row[C_THR])
+        e_at = c * e_x + s * e_y
+        e_ct = -s * e_x + c * e_y
+        sum_at += e_at * e_at
+        sum_ct += e_ct * e_ct
+        max_ct = max(max_ct, abs(e_ct))
+        # The second difference centred on the previous row, so one pass keeps two rows back.
+        if k >= 2:
+            d2 = row[C_VC] - 2.0 * v_back1 + v_back2
+            sum_jerk += d2 * d2
+        v_back2, v_back1 = v_back1, row[C_VC]
         if pos > settling_tolerance:
             last_above = k
         jump_v = max(jump_v, abs(row[C_VC] - prev_v))
@@ -168,6 +214,11 @@ def metric_vector(log, dt, v0, w0, settling_tolerance, out):
             peak_tau = max(peak_tau, abs(tr), abs(tl))
             if k < n - 1:
                 effort += (tr * tr + tl * tl) * dt
+        if k < n - 1:
+            if math.isnan(row[C_SAT]):
+                saturated_nan = True
+            else:
+                saturated += row[C_SAT]
         errors = (
             math.hypot(x - row[C_XH], y - row[C_YH]),
             math.hypot(x - row[C_ZX], y - row[C_ZY]),
@@ -213,6 +264,14 @@ def metric_vector(log, dt, v0, w0, settling_tolerance, out):
     out[M_NIS_MEAN] = nis_sum / nis_n if nis_n > 0 else math.nan
     out[M_REJECTED_READINGS] = rejected
     out[M_COVARIANCE_REPAIRS] = repairs
+    out[M_CROSS_TRACK_RMSE] = math.sqrt(sum_ct / n)
+    out[M_CROSS_TRACK_MAX] = max_ct
+    out[M_ALONG_TRACK_RMSE] = math.sqrt(sum_at / n)
+    # Trapezoid rule: every row weighs dt but the first and the last, dt/2.
+    first_pos = math.hypot(log[0, C_ED], log[0, C_EL])
+    out[M_POSITION_IAE] = dt * (sum_abs_pos - 0.5 * (first_pos + out[M_FINAL_POSITION_ERROR]))
+    out[M_V_CMD_JERK_RMS] = math.sqrt(sum_jerk / (n - 2)) / (dt * dt) if n >= 3 else math.nan
+    out[M_TORQUE_SATURATION_FRACTION] = math.nan if saturated_nan or n < 2 else saturated / (n - 1)
 
 
 def metrics_dict(values: np.ndarray) -> dict[str, float | int | None]:
