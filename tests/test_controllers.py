@@ -167,11 +167,12 @@ def test_lqr_converges_to_a_noise_free_reference(reference):
     )
     e = np.hypot(r["e_d"], r["e_l"])
     assert e[0] > 0.5
-    assert e[r.t >= 20.0].max() < LQR_BOUND[reference]
+    assert e[r.t >= 10.0].max() < LQR_BOUND[reference]
 
 
-# Measured on the presets' offset start (0.71 m): max error after 20 s, times 2.
-LQR_BOUND = {"circle": 2e-3, "line": 2e-3, "figure8": 2e-2}
+# Position error bound after 10 s, m: the measured maximum (1.9e-5, 2.1e-4, 2.7e-4 from an
+# initial error of 0.71, 1.58, 1.58 m) times 2.
+LQR_BOUND = {"circle": 4e-5, "line": 5e-4, "figure8": 6e-4}
 
 
 def test_lqr_command_rate_is_the_derivative_of_its_command():
