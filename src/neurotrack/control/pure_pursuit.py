@@ -27,7 +27,7 @@ from numba import njit
 
 from neurotrack.control.tracking_error import tracking_error
 from neurotrack.params import WAYPOINTS
-from neurotrack.reference import reference_state
+from neurotrack.reference import path_derivatives
 
 PROJECTION_STEPS = 3
 """Most Newton steps of the projection per call (it stops once a step is below ``NEWTON_TOL``).
@@ -77,7 +77,7 @@ def reference_end(ref):
     Returns
     -------
     float
-        t_N in s; past it ``reference_state`` holds the last point at rest.
+        t_N in s; past it the reference holds the last point at rest.
     """
     if ref.kind == WAYPOINTS:
         return ref.knots[ref.knots.shape[0] - 1]
@@ -85,15 +85,20 @@ def reference_end(ref):
 
 
 @njit(cache=True)
+def path_speed(ref, tau):
+    """Reference speed v_d(τ) = |ṗ_d(τ)| of (35), m/s (0 past a waypoint spline's end)."""
+    xd, yd = path_derivatives(ref, tau)[2:4]
+    return math.sqrt(xd * xd + yd * yd)
+
+
+@njit(cache=True)
 def _phi_derivatives(ref, tau, x, y):
     """φ'(τ), φ''(τ) of φ = ½|p_d(τ) − p|² (design §2.1): m²/s, m²/s²."""
-    x_d, y_d, theta_d, v_d, omega_d, v_dot_d, _ = reference_state(ref, tau)
+    # The path's own derivatives: ṗ_d = v_d u(θ_d) and p̈_d = v̇_d u(θ_d) + v_d ω_d u⊥(θ_d)
+    # of (35, 36), without the atan2 and square root the flat outputs would cost.
+    x_d, y_d, xd, yd, xdd, ydd, _, _, _ = path_derivatives(ref, tau)
     dx, dy = x_d - x, y_d - y
-    c, s = math.cos(theta_d), math.sin(theta_d)
-    # ṗ_d = v_d u(θ_d), p̈_d = v̇_d u(θ_d) + v_d ω_d u⊥(θ_d), u = [c, s], u⊥ = [−s, c].
-    d1 = v_d * (dx * c + dy * s)
-    d2 = v_d * v_d + v_dot_d * (dx * c + dy * s) + v_d * omega_d * (dy * c - dx * s)
-    return d1, d2
+    return dx * xd + dy * yd, xd * xd + yd * yd + dx * xdd + dy * ydd
 
 
 @njit(cache=True)
@@ -117,10 +122,11 @@ def projection(ref, tau_prev, x, y):
     """Reference time of the point of the curve nearest the robot, warm-started (design §2.1).
 
     At most 3 Newton steps τ ← τ − φ'/φ'' on φ(τ) = ½|p_d(τ) − p|² from the previous
-    projection, with φ' = (p_d − p)·ṗ_d and φ'' = |ṗ_d|² + (p_d − p)·p̈_d from
-    ``reference_state``. Each step is clamped to |Δτ| ≤ 0.5 s; if φ'' ≤ 1e-9 the time is kept.
-    The result is monotone, τ_p ≥ τ_prev (the robot never goes back along the path, which
-    keeps the right branch where a curve crosses itself), and is clamped to the reference's end.
+    projection, with φ' = (p_d − p)·ṗ_d and φ'' = |ṗ_d|² + (p_d − p)·p̈_d from the path's
+    derivatives (``path_derivatives``). Each step is clamped to |Δτ| ≤ 0.5 s; if
+    φ'' ≤ 1e-9 m²/s² the time is kept. The result is monotone, τ_p ≥ τ_prev (the robot never
+    goes back along the path, which keeps the right branch where a curve crosses itself),
+    and is clamped to the reference's end.
 
     Parameters
     ----------
@@ -167,7 +173,7 @@ def initial_projection(ref, x, y, t_end):
     for j in range(n + 2):
         # The last sample is the window's end itself when it is off the grid.
         tau = min(j * SCAN_STEP, hi)
-        x_d, y_d, _, _, _, _, _ = reference_state(ref, tau)
+        x_d, y_d = path_derivatives(ref, tau)[:2]
         dist2 = (x_d - x) ** 2 + (y_d - y) ** 2
         if dist2 < best:
             best_tau, best = tau, dist2
@@ -175,41 +181,18 @@ def initial_projection(ref, x, y, t_end):
 
 
 @njit(cache=True)
-def lookahead(ref, tau_p, x, y, lookahead_distance):
-    """Reference time of the look-ahead point (design §2.2).
-
-    Solves g(τ) = |p_d(τ) − p|² − L² = 0 for τ > τ_p with L = √(L_d² + d²),
-    d = |p_d(τ_p) − p|. On the path L = L_d; off it the target is about L_d of arc ahead of
-    the projection, and a root exists since g(τ_p) = −L_d² < 0. Newton with
-    g' = 2(p_d − p)·ṗ_d from τ_p + L_d/v_d(τ_p) (exact on a line), at most 4 steps, each
-    kept in (τ_p, τ_p + 3L_d/max(v_d, 0.05)] and before the reference's end.
-
-    Parameters
-    ----------
-    ref : Reference
-    tau_p : float
-        Projection, s (:func:`projection`).
-    x, y : float
-        Robot position, m.
-    lookahead_distance : float
-        L_d, m (> 0).
-
-    Returns
-    -------
-    float
-        τ_L in s, τ_p ≤ τ_L ≤ t_N.
-    """
+def _lookahead_root(ref, tau_p, dist2_p, v_p, x, y, l_d):
+    """:func:`lookahead` given d² = |p_d(τ_p) − p|² (m²) and v_d(τ_p) (m/s) at the projection."""
     t_ref = reference_end(ref)
-    x_p, y_p, _, v_p, _, _, _ = reference_state(ref, tau_p)
-    dist2 = lookahead_distance**2 + (x_p - x) ** 2 + (y_p - y) ** 2
+    dist2 = l_d * l_d + dist2_p
     speed = max(v_p, V_FLOOR)
-    hi = min(tau_p + LOOKAHEAD_WINDOW * lookahead_distance / speed, t_ref)
-    tau = min(tau_p + lookahead_distance / speed, hi)
+    hi = min(tau_p + LOOKAHEAD_WINDOW * l_d / speed, t_ref)
+    tau = min(tau_p + l_d / speed, hi)
     for _ in range(LOOKAHEAD_STEPS):
-        x_d, y_d, theta_d, v_d, _, _, _ = reference_state(ref, tau)
+        x_d, y_d, xd, yd = path_derivatives(ref, tau)[:4]
         dx, dy = x_d - x, y_d - y
         g = dx * dx + dy * dy - dist2
-        dg = 2.0 * v_d * (dx * math.cos(theta_d) + dy * math.sin(theta_d))
+        dg = 2.0 * (dx * xd + dy * yd)
         if dg <= 0.0:
             # The distance does not grow here (reference at rest, or the curve turns back
             # towards the robot): keep the current time rather than step the wrong way.
@@ -220,6 +203,36 @@ def lookahead(ref, tau_p, x, y, lookahead_distance):
         if step < NEWTON_TOL:
             break
     return tau
+
+
+@njit(cache=True)
+def lookahead(ref, tau_p, x, y, l_d):
+    """Reference time of the look-ahead point (design §2.2).
+
+    Solves g(τ) = |p_d(τ) − p|² − L² = 0 for τ > τ_p with L = √(L_d² + d²),
+    d = |p_d(τ_p) − p|. On the path L = L_d; off it the target is about L_d of arc ahead of
+    the projection, and a root exists since g(τ_p) = −L_d² < 0. Newton with
+    g' = 2(p_d − p)·ṗ_d from τ_p + L_d/v_d(τ_p) (exact on a line), at most 4 steps, each
+    kept in [τ_p, τ_p + 3L_d/max(v_d, 0.05)] and before the reference's end.
+
+    Parameters
+    ----------
+    ref : Reference
+    tau_p : float
+        Projection, s (:func:`projection`).
+    x, y : float
+        Robot position, m.
+    l_d : float
+        Look-ahead distance L_d, m (> 0).
+
+    Returns
+    -------
+    float
+        τ_L in s, τ_p ≤ τ_L ≤ t_N.
+    """
+    x_p, y_p, xd_p, yd_p = path_derivatives(ref, tau_p)[:4]
+    dist2_p = (x_p - x) ** 2 + (y_p - y) ** 2
+    return _lookahead_root(ref, tau_p, dist2_p, math.sqrt(xd_p * xd_p + yd_p * yd_p), x, y, l_d)
 
 
 @njit(cache=True)
@@ -236,8 +249,9 @@ def lookahead_distance(v_d, lookahead_time, lookahead_min, lookahead_max):
 def along_track_lag(ref, tau_p, t, v_p):
     """Arc length e_s = ∫_{τ_p}^{t} v_d dτ by Simpson's rule, m (positive when behind).
 
-    e_s ≈ (t − τ_p)/6 · (v_d(τ_p) + 4 v_d((τ_p + t)/2) + v_d(t)); exact for a constant or
-    linearly changing speed. The upper limit is clamped to the reference's end (v_d = 0 past it).
+    e_s ≈ (t − τ_p)/6 · (v_d(τ_p) + 4 v_d((τ_p + t)/2) + v_d(t)); exact for a speed
+    that is a cubic in time (a constant one included). The upper limit is clamped to the
+    reference's end (v_d = 0 past it).
 
     Parameters
     ----------
@@ -248,8 +262,8 @@ def along_track_lag(ref, tau_p, t, v_p):
         v_d(τ_p), m/s (already evaluated by the caller).
     """
     t_u = min(t, reference_end(ref))
-    v_mid = reference_state(ref, 0.5 * (tau_p + t_u))[3]
-    v_u = reference_state(ref, t_u)[3]
+    v_mid = path_speed(ref, 0.5 * (tau_p + t_u))
+    v_u = path_speed(ref, t_u)
     return (t_u - tau_p) / 6.0 * (v_p + 4.0 * v_mid + v_u)
 
 
@@ -347,14 +361,15 @@ def pursuit_arc(
     """
     v_lo = max(v_min, 0.0)
     t_ref = reference_end(ref)
-    v_p = reference_state(ref, tau_p)[3]
+    x_p, y_p, xd_p, yd_p = path_derivatives(ref, tau_p)[:4]
+    v_p = math.sqrt(xd_p * xd_p + yd_p * yd_p)
     if t >= t_ref:
-        x_n, y_n, _, _, _, _, _ = reference_state(ref, t_ref)
+        x_n, y_n = path_derivatives(ref, t_ref)[:2]
         if math.hypot(x_n - x, y_n - y) < STOP_RADIUS:
             return 0.0, 0.0, 0.0, t_ref
     l_d = lookahead_distance(v_p, lookahead_time, lookahead_min, lookahead_max)
-    tau_l = lookahead(ref, tau_p, x, y, l_d)
-    x_l, y_l, _, _, _, _, _ = reference_state(ref, tau_l)
+    tau_l = _lookahead_root(ref, tau_p, (x_p - x) ** 2 + (y_p - y) ** 2, v_p, x, y, l_d)
+    x_l, y_l = path_derivatives(ref, tau_l)[:2]
     kappa = arc_curvature(x, y, theta, x_l, y_l)
     feed_forward = v_p if t < t_ref else 0.0
     e_s = along_track_lag(ref, tau_p, t, v_p)
