@@ -57,7 +57,7 @@ V_FLOOR = 0.05
 """Smallest speed the look-ahead's time guess and window are computed with, m/s."""
 
 LOOKAHEAD_WINDOW = 3.0
-"""The look-ahead time stays in (τ_p, τ_p + LOOKAHEAD_WINDOW · L_d / max(v_d, V_FLOOR)]."""
+"""The look-ahead time stays in [τ_p, τ_p + LOOKAHEAD_WINDOW · L_d / max(v_d, V_FLOOR)]."""
 
 MIN_CHORD2 = 1e-3
 """Squared distance to the target (m²) below which the curvature is 0 (Nav2's threshold)."""
