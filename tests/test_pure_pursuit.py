@@ -110,8 +110,8 @@ def test_oracle_curves_are_the_references():
 def test_projection_is_the_nearest_point(kind):
     ref = CURVES[kind]
 
-    # Within 0.3 m of the curve (its radius of curvature is ≥ 0.5 m), warm-started up to one
-    # 20 Hz control period at 1 m/s behind, as the loop calls it.
+    # Within 0.3 m per axis of the curve (its radius of curvature is ≥ 0.5 m), warm-started up to
+    # one 20 Hz control period at 1 m/s behind, as the loop calls it.
     @given(st.data())
     def check(data):
         tau0, p = near_path(data.draw, kind, 1.0, 40.0, 0.3)
