@@ -13,12 +13,15 @@ from neurotrack.metrics import METRIC_UNITS
 
 REFERENCES = ["circle", "figure8", "line", "sinusoid", "sharp_turn", "waypoints"]
 LOOPS = [("dynamic", "oracle"), ("dynamic", "ukf"), ("dynamic", "ekf"), ("kinematic", "oracle")]
+# The kinematic loop takes only the stateless laws; MPC (Python, one QP a step) is run
+# at 20 Hz on the filtered dynamic loop only, to keep the suite short.
 CASES = [
     (ref, law, mode, est, integ)
     for ref, law, (mode, est), integ in itertools.product(
-        REFERENCES, ["bioinspired", "conventional"], LOOPS, ["rk4", "euler"]
+        REFERENCES, ["bioinspired", "conventional", "pure_pursuit", "lqr"], LOOPS, ["rk4", "euler"]
     )
-]
+    if mode == "dynamic" or law in ("bioinspired", "conventional")
+] + [(ref, "mpc", "dynamic", "ukf", "rk4") for ref in REFERENCES]
 
 
 def _check(scenario):
@@ -32,7 +35,7 @@ def _check(scenario):
     # readings that did not come, NEES of the oracle, NIS without a pose reading.
     maybe_nan = {"z_x", "z_y", "z_theta", "z_v", "z_omega", "nis", "nees"}
     if scenario.sim.mode == "kinematic":
-        maybe_nan |= {"tau_r", "tau_l"}
+        maybe_nan |= {"tau_r", "tau_l", "tau_r_cmd", "tau_l_cmd", "saturated"}
     for c in COLUMNS:
         if c not in maybe_nan:
             assert np.isfinite(a[c]).all(), c
@@ -62,8 +65,9 @@ def test_every_combination(reference, controller, mode, estimator, integrator):
                 "estimator.kind": estimator,
                 "sim.integrator": integrator,
                 "sim.duration": 5.0,
+                **({"controller.rate": 20.0} if controller == "mpc" else {}),
             },
         )
     )
-    if controller == "conventional":
+    if controller != "bioinspired":
         assert (r["v_s"] == 0.0).all()

@@ -160,19 +160,26 @@ def test_the_speed_envelope_stops_the_wheels_at_their_no_load_speed():
     assert r["v"][-1] > 0.95 * 1.5
 
 
+# Each reference's preset, with its own offset start (0.71, 1.0 and 0.71 m off).
+PRESET = {"circle": "report", "line": "line", "figure8": "figure8"}
+# Position error bounds after 10 s, m: twice the measured maximum (LQR 1.9e-5, 9.4e-5,
+# 1.9e-4; pure pursuit 2.4e-4, 1.3e-3, 8.2e-2). Pure pursuit cuts the figure-8's tight ends
+# (radius of curvature 0.5 m): its error there stays near 0.08 m.
+BOUND = {
+    "lqr": {"circle": 4e-5, "line": 2e-4, "figure8": 4e-4},
+    "pure_pursuit": {"circle": 5e-4, "line": 3e-3, "figure8": 0.17},
+}
+
+
+@pytest.mark.parametrize("kind", ["lqr", "pure_pursuit"])
 @pytest.mark.parametrize("reference", ["circle", "line", "figure8"])
-def test_lqr_converges_to_a_noise_free_reference(reference):
+def test_compiled_laws_converge_to_a_noise_free_reference(kind, reference):
     r = simulate(
-        _scenario(**IDEAL, **{"controller.kind": "lqr", "reference.kind": reference, "sim.duration": 40.0})
+        _scenario(PRESET[reference], **IDEAL, **{"controller.kind": kind, "sim.duration": 20.0})
     )
     e = np.hypot(r["e_d"], r["e_l"])
     assert e[0] > 0.5
-    assert e[r.t >= 10.0].max() < LQR_BOUND[reference]
-
-
-# Position error bound after 10 s, m: the measured maximum (1.9e-5, 2.1e-4, 2.7e-4 from an
-# initial error of 0.71, 1.58, 1.58 m) times 2.
-LQR_BOUND = {"circle": 4e-5, "line": 5e-4, "figure8": 6e-4}
+    assert e[r.t >= 10.0].max() < BOUND[kind][reference]
 
 
 def test_lqr_command_rate_is_the_derivative_of_its_command():
@@ -188,3 +195,16 @@ def test_lqr_command_rate_is_the_derivative_of_its_command():
         scale = np.abs(mid).max()
         assert np.median(np.abs(diff - mid)) < 1e-4 * scale
         assert np.abs(diff - mid)[100:].max() < 2e-2 * scale
+
+
+@pytest.mark.parametrize("rate", [None, 20.0])
+def test_pure_pursuit_never_exceeds_its_bounds(rate):
+    over = {"controller.kind": "pure_pursuit", "reference.kind": "figure8", "sim.duration": 20.0,
+            "noise.enabled": True, "controller.v_max": 0.6, "controller.omega_max": 1.2}  # fmt: skip
+    if rate is not None:
+        over["controller.rate"] = rate
+    r = simulate(_scenario("noisy", **over))
+    assert r["v_cmd"].min() >= 0.0
+    assert r["v_cmd"].max() <= 0.6
+    assert np.abs(r["omega_cmd"]).max() <= 1.2
+    assert r["v_cmd"].max() > 0.5  # the bound is reached, so the check means something

@@ -41,6 +41,7 @@ from neurotrack.control.backstepping import (
 )
 from neurotrack.actuators import Actuator, actuate
 from neurotrack.control.lqr import GainSchedule, lqr_law
+from neurotrack.control.pure_pursuit import pursuit_command
 from neurotrack.control.torque import lyapunov_v2, torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
 from neurotrack.estimation.ekf import ekf_predict
@@ -106,6 +107,7 @@ from neurotrack.params import (
     KINEMATIC,
     LQR,
     ORACLE,
+    PURE_PURSUIT,
     PLANT_MUJOCO,
     UKF,
     VEL_KF,
@@ -693,7 +695,7 @@ def run_stretch(inputs, draws, log, state, k0, resume):
     work3 = np.empty((5, 3, 3))
     sz = state.z
     z = (sz[0], sz[1], sz[2], sz[3], sz[4], sz[5])
-    e_held = law[0]
+    e_held, pp_tau, pp_vf, pp_wf = law[0], law[1], law[2], law[3]
     held = (hold[0], hold[1], hold[2], hold[3], hold[4])
     for k in range(k0, n + 1):
         t = k * dt
@@ -805,7 +807,7 @@ def run_stretch(inputs, draws, log, state, k0, resume):
                     pause[5 + i] = seam[i]
                 for i in range(7):
                     pause[10 + i] = reference[i]
-                _store(sz, z, law, e_held, hold, held)
+                _store(sz, z, law, (e_held, pp_tau, pp_vf, pp_wf), hold, held)
                 return True, k
         # The controller: its law at an update step, its held command in between.
         error = tracking_error(seam[0], seam[1], seam[2], reference[0], reference[1],
@@ -813,6 +815,32 @@ def run_stretch(inputs, draws, log, state, k0, resume):
         if update:
             if external:
                 cmd = (command_in[0], command_in[1], command_in[2], command_in[3])
+            elif gains.kind == PURE_PURSUIT:
+                v_r, w_r, vr_dot, wr_dot, pp_tau, pp_vf, pp_wf = pursuit_command(
+                    ref,
+                    t,
+                    period * dt,
+                    seam[0],
+                    seam[1],
+                    seam[2],
+                    seam[3],
+                    seam[4],
+                    pp_tau,
+                    pp_vf,
+                    pp_wf,
+                    k == 0,
+                    gains.pp_lookahead_time,
+                    gains.pp_lookahead_min,
+                    gains.pp_lookahead_max,
+                    gains.pp_min_radius,
+                    gains.pp_regulated_min_speed,
+                    gains.pp_speed_gain,
+                    gains.pp_filter_time,
+                    gains.v_min,
+                    gains.v_max,
+                    gains.omega_max,
+                )
+                cmd = (v_r, w_r, vr_dot, wr_dot)
             else:
                 error, cmd, seam = _law(
                     reference, seam, z[5], gains, sim.mode, v_axis, w_axis, gain, v_floor
@@ -890,18 +918,22 @@ def run_stretch(inputs, draws, log, state, k0, resume):
             )
         z = _next_state(moved, z[5], e_held, dt, gains, sim.mode)
         if not _finite(z):
-            _store(sz, z, law, e_held, hold, held)
+            _store(sz, z, law, (e_held, pp_tau, pp_vf, pp_wf), hold, held)
             return False, k + 1
-    _store(sz, z, law, e_held, hold, held)
+    _store(sz, z, law, (e_held, pp_tau, pp_vf, pp_wf), hold, held)
     return False, n + 1
 
 
 @njit(cache=True, inline="always")
-def _store(sz, z, law, e_held, hold, held):
-    """Write the loop-carried scalars back into the state's arrays when a stretch ends."""
+def _store(sz, z, law, carried, hold, held):
+    """Write the loop-carried scalars back into the state's arrays when a stretch ends.
+
+    ``carried`` = (e_D of the last update, pure pursuit's τ_p, v_f, ω_f).
+    """
     for i in range(6):
         sz[i] = z[i]
-    law[0] = e_held
+    for i in range(4):
+        law[i] = carried[i]
     for i in range(5):
         hold[i] = held[i]
 

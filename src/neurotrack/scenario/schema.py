@@ -358,8 +358,8 @@ class PurePursuitConfig(BaseModel):
     filter_time: float = Field(
         0.05,
         gt=0,
-        description="τ_f, time constant of the command filter giving the command rates, s; "
-        ">= the control period",
+        description="τ_f, time constant of the command filter giving the command rates, s "
+        "(the filter uses max(τ_f, control period))",
     )
 
     @model_validator(mode="after")
@@ -988,16 +988,6 @@ class Scenario(BaseModel):
                     "controller.rate",
                     "the kinematic loop runs the law continuously; unset controller.rate",
                     ct.rate,
-                )
-            )
-        period = self.control_period_steps * dt
-        if ct.kind == "pure_pursuit" and ct.pure_pursuit.filter_time < period * (1 - 1e-9):
-            problems.append(
-                _Problem(
-                    "controller.pure_pursuit.filter_time",
-                    f"must be >= the control period ({_fmt(period)} s), or the command filter "
-                    "overshoots",
-                    ct.pure_pursuit.filter_time,
                 )
             )
         return problems
