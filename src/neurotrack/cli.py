@@ -677,6 +677,158 @@ def sweep(
         )
 
 
+@app.command()
+def benchmark(
+    suite: Annotated[
+        str,
+        typer.Option(
+            "--suite",
+            metavar="NAME_OR_PATH",
+            help="A shipped suite (default, smoke) or the path of a suite .toml file.",
+        ),
+    ] = "default",
+    controllers: Annotated[
+        str | None,
+        typer.Option(
+            "--controllers",
+            help="Comma-separated controllers: labels of the suite or controller kinds "
+            "(default: the suite's).",
+        ),
+    ] = None,
+    seeds: Annotated[
+        int | None,
+        typer.Option(
+            "--seeds",
+            min=1,
+            help="Seeds per cell, the same for every controller (default: the suite's, 64).",
+        ),
+    ] = None,
+    seed_base: Annotated[
+        int | None,
+        typer.Option("--seed-base", min=0, help="First seed (default: the suite's, 0)."),
+    ] = None,
+    baseline: Annotated[
+        str | None,
+        typer.Option(
+            "--baseline",
+            help="The controller the others are compared with (default: the suite's, bioinspired).",
+        ),
+    ] = None,
+    workers: Workers = None,
+    chunk: Chunk = 256,
+    cluster: Annotated[
+        str | None,
+        typer.Option(
+            "--cluster",
+            metavar="ADDRESS",
+            help="Run the tasks on the Dask cluster whose scheduler is at ADDRESS, e.g. "
+            "tcp://10.0.0.5:8786 (pip install 'neurotrack\\[cluster]').",
+        ),
+    ] = None,
+    connect_timeout: Annotated[
+        float,
+        typer.Option(
+            "--connect-timeout", min=0.1, help="Seconds to wait for the --cluster scheduler."
+        ),
+    ] = 10.0,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Output directory (default: out/<suite name>-benchmark)."),
+    ] = None,
+    no_figures: Annotated[
+        bool, typer.Option("--no-figures", "--no-plots", help="Do not draw the figures.")
+    ] = False,
+    quiet: Quiet = False,
+) -> None:
+    """Run every controller of a suite in every cell over the same seeds; write
+    benchmark.csv, leaderboard.csv, leaderboard.md, benchmark.json, figures/.
+
+    A cell is a trajectory preset under a variant (nominal, noisy, faults, actuated);
+    every controller runs the same seeds (common random numbers), and the leaderboard
+    gives each key metric's mean with its 95 % t interval and the paired difference to
+    the baseline with its 95 % paired t interval.
+    """
+    from neurotrack.experiments.benchmark import (
+        PRIMARY_METRIC,
+        load_suite,
+        plan_benchmark,
+        run_benchmark,
+    )
+    from neurotrack.io.benchmark import write_benchmark
+
+    with _exit_codes(), _warnings_to_stderr():
+        plan = plan_benchmark(
+            load_suite(suite),
+            _split(controllers),
+            seeds=seeds,
+            seed_base=seed_base,
+            baseline=baseline,
+        )
+    _require_physics(list(plan.scenarios.values()))
+    for note in plan.skipped.values():
+        typer.echo(f"note: {note}", err=True)
+    if plan.missing_metrics:
+        typer.echo(
+            f"note: not computed by this version, left out of the leaderboard: "
+            f"{', '.join(plan.missing_metrics)}",
+            err=True,
+        )
+    out_dir = out if out is not None else Path("out") / f"{plan.suite.name}-benchmark"
+    try:
+        with _interruptible(), _progress(not quiet) as progress, _exit_codes(out_dir):
+            task = progress.add_task(
+                f"{plan.n_runs} runs (a first run compiles the batch kernel, ~20 s)",
+                total=plan.n_runs + 1,
+            )
+            result = run_benchmark(
+                plan,
+                workers=workers,
+                chunk=chunk,
+                cluster=cluster,
+                connect_timeout=connect_timeout,
+                on_start=lambda name, n: progress.update(task, description=f"{name}: {n} runs"),
+                on_progress=lambda n: progress.advance(task, n),
+            )
+            progress.update(
+                task, description="writing results" + ("" if no_figures else " and figures")
+            )
+            write_benchmark(result, out_dir, figures=not no_figures)
+            progress.advance(task)
+    except (_Interrupted, KeyboardInterrupt) as exc:
+        code = 143 if isinstance(exc, _Interrupted) else 130
+        raise _fail(f"interrupted; nothing was written to {out_dir}", code) from None
+
+    if not quiet:
+        n = int(plan.seeds.size)
+        table = Table(
+            title=f"suite {plan.suite.name}: mean {PRIMARY_METRIC} "
+            f"({METRIC_UNITS[PRIMARY_METRIC]}) and rank, {n} seeds per cell, "
+            f"baseline {plan.baseline}"
+        )
+        table.add_column("cell")
+        for name in plan.controllers:
+            table.add_column(name, justify="right")
+        for cell in plan.cell_names:
+            texts = []
+            for name in plan.controllers:
+                row = result.row(cell, name, PRIMARY_METRIC)
+                texts.append(Text(f"{_format_value(json_value(row.stats.mean))} ({row.rank})"))
+            table.add_row(Text(cell), *texts)
+        _wide_console().print(table)
+        diverged = int(result.diverged.sum())
+        if diverged:
+            typer.echo(
+                f"warning: {diverged} of {plan.n_runs} runs diverged; their metrics are "
+                "empty in benchmark.csv and counted in the leaderboard",
+                err=True,
+            )
+        times = ", ".join(f"{k} {s:.1f} s" for k, s in result.seconds.items())
+        typer.echo(
+            f"run times: {times}; total {result.total_seconds:.1f} s ({result.where})", err=True
+        )
+        typer.echo(f"results written to {out_dir}", err=True)
+
+
 def main() -> None:
     """Entry point of the ``neurotrack`` console script."""
     app()
