@@ -511,9 +511,7 @@ def parse_suite(data: Mapping[str, Any], name: str, source: str, base: Path | No
         if label in variants:
             raise BenchmarkError(f"{source}: two variants are both named {label!r}")
         variants[label] = _variant(v, base, source)
-    controllers = _controllers(
-        data.get("controllers", list(DEFAULT_CONTROLLERS)), f"{source}: controllers"
-    )
+    controllers = _controllers(data.get("controllers", list(DEFAULT_CONTROLLERS)), source)
     baseline = data.get("baseline", DEFAULT_BASELINE)
     if not isinstance(baseline, str) or baseline not in controllers:
         raise BenchmarkError(
