@@ -69,6 +69,14 @@ MARKS: dict[str, dict[str, set[str]]] = {
             "test_ukf_equals_filterpy",
         },
         "test_examples.py": EVERY,
+        "test_benchmark.py": {
+            "test_cli_writes_every_file_and_the_leaderboard_is_scipys_over_benchmark_csv",
+            "test_runs_are_the_single_runs_with_the_plans_seeds",
+        },
+        "test_controllers.py": {
+            "test_python_conventional_law_gives_the_compiled_run",
+            "test_compiled_laws_converge_to_a_noise_free_reference",
+        },
         "test_montecarlo.py": {
             "test_cli_writes_the_files_and_the_statistics_of_runs_csv",
             "test_json_output_and_bad_input",

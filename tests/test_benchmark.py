@@ -132,10 +132,10 @@ def _same_but_the_name(a, b) -> None:
     assert da == db
 
 
-@pytest.mark.parametrize("variant", ["noisy", "faults"])
+@pytest.mark.parametrize("variant", ["noisy", "faults", "actuated"])
 def test_overlays_turn_the_report_into_its_sensing_preset(variant):
-    """The overlays copy the sensing, noise and estimator settings of the presets of the
-    same name, whose trajectory is the report's."""
+    """The overlays copy the sensing, noise and estimator settings (the robot and actuator
+    for "actuated") of the presets of the same name, whose trajectory is the report's."""
     overlay = load_suite("default").variants[variant]
     _same_but_the_name(with_overrides(load_scenario("report"), overlay), load_scenario(variant))
 

@@ -31,3 +31,11 @@ def test_quickstart(tmp_path):
 def test_compare_controllers(tmp_path):
     out = _run("compare_controllers.py", "--duration", "10", cwd=tmp_path)
     assert "velocity_jump" in out and "% smaller" in out
+
+
+def test_python_controller(tmp_path):
+    out = _run("python_controller.py", "--duration", "3", "--rate", "20", cwd=tmp_path)
+    rows = [line.split() for line in out.splitlines() if "python" in line]
+    assert len(rows) == 3
+    for name, _, mine, _, compiled in rows:
+        assert abs(float(mine) - float(compiled)) <= 1e-6 * abs(float(compiled)), name
