@@ -578,31 +578,33 @@ class Mpc:
 
     # -------------------------------------------------------------- per call
 
-    def _update_dynamics(self, v: np.ndarray, w: np.ndarray) -> None:
-        """Write A_d, B_d of every stage into the constraint data (skipped when unchanged)."""
-        key = np.concatenate([v, w])
-        if self._ax_key is not None and np.max(np.abs(key - self._ax_key)) <= SAME_TWIST:
-            return
-        a_d, b_d = zoh_matrices(v, w, self.settings.step)  # type: ignore[union-attr]
-        values = np.empty((v.size, len(_A_ENTRIES) + len(_B_ENTRIES)))
-        for j, (a, b) in enumerate(_A_ENTRIES):
-            values[:, j] = a_d[:, a, b]
-        for j, (a, b) in enumerate(_B_ENTRIES):
-            values[:, len(_A_ENTRIES) + j] = b_d[:, a, b]
-        self._ax[self._ax_idx] = values.ravel()
-        self._solver.update(Ax=self._ax)
-        self._ax_key = key
+    def _matrix_updates(self, v: np.ndarray, w: np.ndarray, v_n: float, w_n: float) -> dict:
+        """The changes of the QP's matrices for this window, as ``OSQP.update`` arguments.
 
-    def _update_terminal(self, v_n: float, w_n: float) -> None:
-        """Write the terminal cost 2X at the last stage's twist (skipped when unchanged)."""
-        key = self._x_key
-        if key is not None and max(abs(v_n - key[0]), abs(w_n - key[1])) <= SAME_TWIST:
-            return
-        x = terminal_cost(v_n, w_n, self._q, self._r, start=self._x_terminal)
-        px = 2.0 * x[self._x_entries[:, 0], self._x_entries[:, 1]]
-        self._solver.update(Px=px, Px_idx=self._px_idx)
-        self._x_key = (v_n, w_n)
-        self._x_terminal = x
+        A_d, B_d of every stage go into the constraint data (through the index map), the
+        terminal cost 2X at the last stage's twist into P; each is skipped when its twists
+        moved by ≤ ``SAME_TWIST``. Both in one update: one KKT refactorisation.
+        """
+        kwargs: dict[str, np.ndarray] = {}
+        key = np.concatenate([v, w])
+        if self._ax_key is None or np.max(np.abs(key - self._ax_key)) > SAME_TWIST:
+            a_d, b_d = zoh_matrices(v, w, self.settings.step)  # type: ignore[union-attr]
+            values = np.empty((v.size, len(_A_ENTRIES) + len(_B_ENTRIES)))
+            for j, (a, b) in enumerate(_A_ENTRIES):
+                values[:, j] = a_d[:, a, b]
+            for j, (a, b) in enumerate(_B_ENTRIES):
+                values[:, len(_A_ENTRIES) + j] = b_d[:, a, b]
+            self._ax[self._ax_idx] = values.ravel()
+            kwargs["Ax"] = self._ax
+            self._ax_key = key
+        x_key = self._x_key
+        if x_key is None or max(abs(v_n - x_key[0]), abs(w_n - x_key[1])) > SAME_TWIST:
+            x = terminal_cost(v_n, w_n, self._q, self._r, start=self._x_terminal)
+            kwargs["Px"] = 2.0 * x[self._x_entries[:, 0], self._x_entries[:, 1]]
+            kwargs["Px_idx"] = self._px_idx
+            self._x_key = (v_n, w_n)
+            self._x_terminal = x
+        return kwargs
 
     def _shifted(self, stages: int) -> tuple[np.ndarray, np.ndarray]:
         """The previous primal and dual solution moved on by ``stages`` stages (last repeated)."""
@@ -714,9 +716,8 @@ class Mpc:
 
         solved = False
         if np.isfinite(window).all() and np.isfinite(e0).all() and math.isfinite(t):
-            self._update_dynamics(v, w)
-            self._update_terminal(float(window[n, 0]), float(window[n, 1]))
-            self._solver.update(l=lo, u=hi)
+            changes = self._matrix_updates(v, w, float(window[n, 0]), float(window[n, 1]))
+            self._solver.update(l=lo, u=hi, **changes)
             self._solver.warm_start(x=z_ws, y=y_ws)
             started = time.perf_counter()
             res = self._solver.solve(raise_error=False)
