@@ -363,7 +363,7 @@ def terminal_cost(
 
     Without ``start``: scipy's ``solve_continuous_are``. With ``start`` (X at a nearby twist):
     :func:`newton_kleinman` from it, and scipy's solution if that reports failure. Between
-    neighbouring control periods 2–3 iterations suffice, about two orders of magnitude
+    neighbouring control periods three iterations reach 1e-14, about two orders of magnitude
     cheaper than scipy's Schur method (benchmarks/bench_mpc.py times both).
 
     Parameters
