@@ -75,7 +75,8 @@ MARKS: dict[str, dict[str, set[str]]] = {
         },
         "test_controllers.py": {
             "test_python_conventional_law_gives_the_compiled_run",
-            "test_compiled_laws_converge_to_a_noise_free_reference",
+            "test_laws_converge_to_a_noise_free_reference",
+            "test_mpc_never_exceeds_its_bounds_in_the_loop",
         },
         "test_montecarlo.py": {
             "test_cli_writes_the_files_and_the_statistics_of_runs_csv",

@@ -163,20 +163,23 @@ def test_the_speed_envelope_stops_the_wheels_at_their_no_load_speed():
 # Each reference's preset, with its own offset start (0.71, 1.0 and 0.71 m off).
 PRESET = {"circle": "report", "line": "line", "figure8": "figure8"}
 # Position error bounds after 10 s, m: twice the measured maximum (LQR 1.9e-5, 9.4e-5,
-# 1.9e-4; pure pursuit 2.4e-4, 1.3e-3, 8.2e-2). Pure pursuit cuts the figure-8's tight ends
-# (radius of curvature 0.5 m): its error there stays near 0.08 m.
+# 1.9e-4; pure pursuit 2.4e-4, 1.3e-3, 8.2e-2; MPC at 20 Hz 1.2e-5, 1.1e-4, 8.6e-5). Pure
+# pursuit cuts the figure-8's tight ends (radius of curvature 0.5 m): its error there stays
+# near 0.08 m.
 BOUND = {
     "lqr": {"circle": 4e-5, "line": 2e-4, "figure8": 4e-4},
     "pure_pursuit": {"circle": 5e-4, "line": 3e-3, "figure8": 0.17},
+    "mpc": {"circle": 3e-5, "line": 2.2e-4, "figure8": 1.8e-4},
 }
 
 
-@pytest.mark.parametrize("kind", ["lqr", "pure_pursuit"])
+@pytest.mark.parametrize("kind", ["lqr", "pure_pursuit", "mpc"])
 @pytest.mark.parametrize("reference", ["circle", "line", "figure8"])
-def test_compiled_laws_converge_to_a_noise_free_reference(kind, reference):
-    r = simulate(
-        _scenario(PRESET[reference], **IDEAL, **{"controller.kind": kind, "sim.duration": 20.0})
-    )
+def test_laws_converge_to_a_noise_free_reference(kind, reference):
+    over = {"controller.kind": kind, "sim.duration": 20.0}
+    if kind == "mpc":
+        over["controller.rate"] = 20.0
+    r = simulate(_scenario(PRESET[reference], **IDEAL, **over))
     e = np.hypot(r["e_d"], r["e_l"])
     assert e[0] > 0.5
     assert e[r.t >= 10.0].max() < BOUND[kind][reference]
@@ -208,3 +211,18 @@ def test_pure_pursuit_never_exceeds_its_bounds(rate):
     assert r["v_cmd"].max() <= 0.6
     assert np.abs(r["omega_cmd"]).max() <= 1.2
     assert r["v_cmd"].max() > 0.5  # the bound is reached, so the check means something
+
+
+def test_mpc_never_exceeds_its_bounds_in_the_loop():
+    """Noisy sensing, 20 Hz, ramp hold: the command stays in its box at every step, and its
+    rate within the rate bounds."""
+    over = {"controller.kind": "mpc", "controller.rate": 20.0, "reference.kind": "figure8",
+            "sim.duration": 15.0, "controller.v_max": 0.6, "controller.omega_max": 1.2,
+            "controller.accel_max": 1.0, "controller.angular_accel_max": 2.0}  # fmt: skip
+    r = simulate(_scenario("noisy", **over))
+    tol = 1e-12
+    assert r["v_cmd"].min() >= -tol and r["v_cmd"].max() <= 0.6 + tol
+    assert np.abs(r["omega_cmd"]).max() <= 1.2 + tol
+    assert np.abs(r["v_cmd_dot"]).max() <= 1.0 + tol
+    assert np.abs(r["omega_cmd_dot"]).max() <= 2.0 + tol
+    assert r["v_cmd"].max() > 0.55 and np.abs(r["v_cmd_dot"]).max() > 0.9
