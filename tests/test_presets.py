@@ -152,9 +152,15 @@ def test_preset_runs_for_a_short_duration(name):
     assert np.isfinite(r.data[:, STATE]).all()
 
 
+# The actuated preset's dead-band (0.03 N·m) swallows the small corrective torques the noisy
+# estimate asks for, so its error decays slowly: 0.08 m at 30 s (0.009 m without the
+# dead-band, 0.005 m with the oracle and no noise).
+FINAL_ERROR = {"actuated": 0.16}
+
+
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_converges(name):
-    assert preset_run(name).metrics()["final_position_error"] < 0.05
+    assert preset_run(name).metrics()["final_position_error"] < FINAL_ERROR.get(name, 0.05)
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -269,6 +275,9 @@ def section_models() -> dict[str, type[BaseModel]]:
         ]
         if len(models) == 1:
             out[f"## [{key}]"] = models[0]
+            for sub_key, sub in models[0].model_fields.items():
+                if isinstance(sub.annotation, type) and issubclass(sub.annotation, BaseModel):
+                    out[f"### [{key}.{sub_key}]"] = sub.annotation
         for m in models if len(models) > 1 else []:
             out[f"### {key}.kind = {_toml_value(m.model_fields['kind'].default)}"] = m
     return out
@@ -303,7 +312,8 @@ def test_docs_scenarios_md_is_up_to_date():
 def test_docs_document_every_field_of_every_section():
     found = blocks(DOC.read_text(encoding="utf-8"))
     expected = section_models()
-    assert len(expected) == 1 + 10 + 6  # top level, 10 plain tables, 6 reference kinds
+    # Top level, 11 plain tables, 3 tables inside [controller], 6 reference kinds.
+    assert len(expected) == 1 + 11 + 3 + 6
     for heading, model in expected.items():
         assert heading in found, f"no section {heading!r}"
         table = rows(found[heading])
@@ -346,7 +356,7 @@ def test_docs_document_every_field_of_every_section():
         ("## [robot]", "mass", "number", "> 0"),
         ("## [robot]", "torque_limit", "number", "> 0"),
         ("## [initial]", "pose", "list of 3 numbers", "—"),
-        ("## [controller]", "kind", 'one of: `"bioinspired"`, `"conventional"`', "—"),
+        ("## [controller]", "kind", 'one of: `"bioinspired"`, `"conventional"`, `"pure_pursuit"`, `"lqr"`, `"mpc"`, `"python"`', "kinematic loop"),
         ("## [estimator]", "alpha", "number", "in (0, 1]"),
         ("## [estimator]", "kappa", "number", "3 + κ > 0"),
         ("## [estimator]", "kf_q", "2×2 matrix", "symmetric, positive semi-definite"),

@@ -85,12 +85,9 @@ def test_every_preset_validates_without_warnings(name):
 @pytest.mark.parametrize("name", PRESETS)
 def test_presets_use_the_report_robot_and_comparable_gains(name):
     s = load_scenario(name)
-    assert (s.robot.mass, s.robot.inertia, s.robot.wheel_radius, s.robot.half_track) == (
-        10.0,
-        0.5,
-        1.0,
-        1.0,
-    )
+    # "actuated" is the one preset on a real robot's size (its file sources the values).
+    robot = (10.0, 0.32, 0.0975, 0.165) if name == "actuated" else (10.0, 0.5, 1.0, 1.0)
+    assert (s.robot.mass, s.robot.inertia, s.robot.wheel_radius, s.robot.half_track) == robot
     assert (s.controller.c4, s.controller.c5) == (5.0, 5.0)
     assert s.controller.b1 == s.controller.d1
     assert math.isclose(s.controller.b1 / s.controller.a1, s.controller.c1)

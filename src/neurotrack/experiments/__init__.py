@@ -1,4 +1,5 @@
-"""Experiments over many runs: Monte Carlo over seeds and sweeps over a grid of settings.
+"""Experiments over many runs: Monte Carlo over seeds, sweeps over a grid of settings, and the
+controller benchmark over a suite of scenarios.
 
 One job per module, imports pointing down this list::
 
@@ -9,6 +10,8 @@ One job per module, imports pointing down this list::
                 or on a Dask cluster (run_pieces, Runner)
     montecarlo  one scenario over N seeds (run_montecarlo, MonteCarloResult)
     sweep       a grid of settings (parse_grid, plan_sweep, run_sweep, SweepResult)
+    benchmark   controllers × a suite's cells × common seeds, paired statistics
+                (load_suite, plan_benchmark, run_benchmark, BenchmarkResult)
 
 Run i of a batch equals ``simulate`` with ``sim.seed = seeds[i]`` bit for bit whatever
 the batch around it, so every result and table is the same, byte for byte, for any

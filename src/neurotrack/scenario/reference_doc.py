@@ -24,6 +24,7 @@ from neurotrack.scenario.fields import (
 from neurotrack.scenario.schema import (
     _ACCEPTS_NONE_WORD,
     MAX_STEPS,
+    ActuatorConfig,
     ControllerConfig,
     DisturbanceConfig,
     EstimatorConfig,
@@ -31,6 +32,7 @@ from neurotrack.scenario.schema import (
     Matrix2PD,
     Matrix3,
     Matrix3PD,
+    PurePursuitConfig,
     Scenario,
     SensorsConfig,
     SharpTurnReference,
@@ -85,6 +87,13 @@ _EXTRA_CONSTRAINTS: dict[tuple[type[BaseModel], str], str] = {
     (ControllerConfig, "b1"): "= d1 for the stability argument (else a warning)",
     (ControllerConfig, "d1"): "= b1 for the stability argument (else a warning)",
     (Scenario, "name"): "non-empty, no path separators",
+    (ControllerConfig, "kind"): 'the kinematic loop takes only `"bioinspired"`, `"conventional"`',
+    (ControllerConfig, "rate"): "1/(rate·dt) a whole number of steps; unset in the kinematic loop",
+    (ControllerConfig, "v_min"): "< v_max",
+    (ControllerConfig, "spec"): '`"module:Class"`',
+    (PurePursuitConfig, "lookahead_min"): "≤ lookahead_max",
+    (ActuatorConfig, "delay"): "a whole number of steps, shorter than the run",
+    (ActuatorConfig, "wheel_speed_limit"): "needs robot.torque_limit",
 }
 
 _MATRICES: list[tuple[Any, str, str]] = [
@@ -243,6 +252,16 @@ def scenario_reference_markdown() -> str:
         out += ["", f"## [{key}]", ""]
         if len(models) == 1:
             out += [_docstring(models[0]), "", *_field_table(models[0])]
+            for sub_key, sub_field in models[0].model_fields.items():
+                for sub in _submodels(sub_field.annotation):
+                    out += [
+                        "",
+                        f"### [{key}.{sub_key}]",
+                        "",
+                        _docstring(sub),
+                        "",
+                        *_field_table(sub),
+                    ]
             continue
         default = field.get_default(call_default_factory=True)
         description = field.description or ""
