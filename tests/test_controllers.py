@@ -25,7 +25,9 @@ STATE = ("x", "y", "theta", "v", "omega", "v_cmd", "omega_cmd", "tau_r", "tau_l"
 
 
 def _example_controller():
-    spec = importlib.util.spec_from_file_location("python_controller", EXAMPLES / "python_controller.py")
+    spec = importlib.util.spec_from_file_location(
+        "python_controller", EXAMPLES / "python_controller.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.Conventional
@@ -56,15 +58,19 @@ def test_python_controller_by_spec_equals_the_object(monkeypatch):
     assert np.array_equal(by_spec.data, by_object.data, equal_nan=True)
     batch = simulate_batch(sc, seeds=[0, 5])
     single = simulate(_scenario(**over, **{"sim.duration": 3.0, "sim.seed": 5}))
-    assert np.array_equal(batch.metrics[1], np.array(list(single.metrics().values()), float),
-                          equal_nan=True)  # fmt: skip
+    assert np.array_equal(
+        batch.metrics[1], np.array(list(single.metrics().values()), float), equal_nan=True
+    )
 
 
 def test_bad_python_spec_is_one_clear_error(monkeypatch):
     monkeypatch.syspath_prepend(str(EXAMPLES))
     from neurotrack.errors import InputError
 
-    for spec, words in (("no_such_module:X", "cannot import"), ("python_controller:Nope", "has no")):
+    for spec, words in (
+        ("no_such_module:X", "cannot import"),
+        ("python_controller:Nope", "has no"),
+    ):
         with pytest.raises(InputError, match=words):
             simulate(_scenario(**{"controller.kind": "python", "controller.spec": spec}))
 
@@ -89,7 +95,9 @@ def test_rate_of_every_step_is_the_unrated_run():
 
 @pytest.mark.parametrize("kind", ["bioinspired", "lqr"])
 def test_ramp_hold_moves_the_command_on_at_its_rate(kind):
-    r = simulate(_scenario(**{"controller.kind": kind, "controller.rate": 10.0, "sim.duration": 4.0}))
+    r = simulate(
+        _scenario(**{"controller.kind": kind, "controller.rate": 10.0, "sim.duration": 4.0})
+    )
     k = np.arange(r.t.size)
     update = r["cmd_update"] == 1.0
     assert np.array_equal(update, k % 10 == 0)
@@ -101,7 +109,9 @@ def test_ramp_hold_moves_the_command_on_at_its_rate(kind):
 
 
 def test_zero_hold_keeps_the_command_and_reads_no_rate():
-    r = simulate(_scenario(**{"controller.rate": 20.0, "controller.hold": "zero", "sim.duration": 3.0}))
+    r = simulate(
+        _scenario(**{"controller.rate": 20.0, "controller.hold": "zero", "sim.duration": 3.0})
+    )
     k = np.arange(r.t.size)
     last = k - k % 5
     held = k % 5 != 0
@@ -130,7 +140,9 @@ def test_actuator_delay_shifts_the_clipped_command_by_exactly_its_steps():
 
 
 def test_actuator_dead_band_and_gain_are_the_closed_form():
-    r = simulate(_scenario(**{"actuator.dead_band": 0.2, "actuator.gain": 0.9, "sim.duration": 3.0}))
+    r = simulate(
+        _scenario(**{"actuator.dead_band": 0.2, "actuator.gain": 0.9, "sim.duration": 3.0})
+    )
     for wheel in ("r", "l"):
         u = r[f"tau_{wheel}_cmd"]
         expected = np.where(np.abs(u) <= 0.2, 0.0, 0.9 * (u - 0.2 * np.sign(u)))
@@ -188,9 +200,16 @@ def test_laws_converge_to_a_noise_free_reference(kind, reference):
 def test_lqr_command_rate_is_the_derivative_of_its_command():
     """Oracle, no noise: the analytic v̇_r, ω̇_r equal central differences of v_r, ω_r."""
     r = simulate(
-        _scenario(**IDEAL, **{"controller.kind": "lqr", "reference.kind": "figure8", "sim.dt": 1e-3,
-                              "sim.duration": 6.0})
-    )  # fmt: skip
+        _scenario(
+            **IDEAL,
+            **{
+                "controller.kind": "lqr",
+                "reference.kind": "figure8",
+                "sim.dt": 1e-3,
+                "sim.duration": 6.0,
+            },
+        )
+    )
     dt = 1e-3
     for cmd, rate in (("v_cmd", "v_cmd_dot"), ("omega_cmd", "omega_cmd_dot")):
         diff = (r[cmd][2:] - r[cmd][:-2]) / (2 * dt)
@@ -202,8 +221,14 @@ def test_lqr_command_rate_is_the_derivative_of_its_command():
 
 @pytest.mark.parametrize("rate", [None, 20.0])
 def test_pure_pursuit_never_exceeds_its_bounds(rate):
-    over = {"controller.kind": "pure_pursuit", "reference.kind": "figure8", "sim.duration": 20.0,
-            "noise.enabled": True, "controller.v_max": 0.6, "controller.omega_max": 1.2}  # fmt: skip
+    over = {
+        "controller.kind": "pure_pursuit",
+        "reference.kind": "figure8",
+        "sim.duration": 20.0,
+        "noise.enabled": True,
+        "controller.v_max": 0.6,
+        "controller.omega_max": 1.2,
+    }
     if rate is not None:
         over["controller.rate"] = rate
     r = simulate(_scenario("noisy", **over))
@@ -216,9 +241,16 @@ def test_pure_pursuit_never_exceeds_its_bounds(rate):
 def test_mpc_never_exceeds_its_bounds_in_the_loop():
     """Noisy sensing, 20 Hz, ramp hold: the command stays in its box at every step, and its
     rate within the rate bounds."""
-    over = {"controller.kind": "mpc", "controller.rate": 20.0, "reference.kind": "figure8",
-            "sim.duration": 15.0, "controller.v_max": 0.6, "controller.omega_max": 1.2,
-            "controller.accel_max": 1.0, "controller.angular_accel_max": 2.0}  # fmt: skip
+    over = {
+        "controller.kind": "mpc",
+        "controller.rate": 20.0,
+        "reference.kind": "figure8",
+        "sim.duration": 15.0,
+        "controller.v_max": 0.6,
+        "controller.omega_max": 1.2,
+        "controller.accel_max": 1.0,
+        "controller.angular_accel_max": 2.0,
+    }
     r = simulate(_scenario("noisy", **over))
     tol = 1e-12
     assert r["v_cmd"].min() >= -tol and r["v_cmd"].max() <= 0.6 + tol

@@ -350,13 +350,18 @@ def test_docs_document_every_field_of_every_section():
                         )
 
 
+KINDS = "one of: " + ", ".join(
+    f'`"{k}"`' for k in ("bioinspired", "conventional", "pure_pursuit", "lqr", "mpc", "python")
+)
+
+
 @pytest.mark.parametrize(
     "heading, key, kind, constraint",
     [
         ("## [robot]", "mass", "number", "> 0"),
         ("## [robot]", "torque_limit", "number", "> 0"),
         ("## [initial]", "pose", "list of 3 numbers", "—"),
-        ("## [controller]", "kind", 'one of: `"bioinspired"`, `"conventional"`, `"pure_pursuit"`, `"lqr"`, `"mpc"`, `"python"`', "kinematic loop"),
+        ("## [controller]", "kind", KINDS, "kinematic loop"),
         ("## [estimator]", "alpha", "number", "in (0, 1]"),
         ("## [estimator]", "kappa", "number", "3 + κ > 0"),
         ("## [estimator]", "kf_q", "2×2 matrix", "symmetric, positive semi-definite"),

@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from neurotrack.actuators import Actuator, actuate
 from neurotrack.control.backstepping import (
     kinematic_command,
     kinematic_command_rate,
@@ -39,7 +40,6 @@ from neurotrack.control.backstepping import (
     shunting_rate,
     shunting_step,
 )
-from neurotrack.actuators import Actuator, actuate
 from neurotrack.control.lqr import GainSchedule, lqr_law
 from neurotrack.control.pure_pursuit import pursuit_command
 from neurotrack.control.torque import lyapunov_v2, torque_law
@@ -107,8 +107,8 @@ from neurotrack.params import (
     KINEMATIC,
     LQR,
     ORACLE,
-    PURE_PURSUIT,
     PLANT_MUJOCO,
+    PURE_PURSUIT,
     UKF,
     VEL_KF,
     Disturbance,
@@ -346,8 +346,20 @@ def _law(reference, seam, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
     if gains.kind == LQR:
         de_d, de_l, de_th = error_rates(e_d, e_l, e_th, v_h, w_h, v_d, w_d)
         v_r, w_r, vr_dot, wr_dot = lqr_law(
-            v_axis, w_axis, gain, v_floor, e_d, e_l, e_th, de_d, de_l, de_th, v_d, w_d,
-            vd_dot, wd_dot,
+            v_axis,
+            w_axis,
+            gain,
+            v_floor,
+            e_d,
+            e_l,
+            e_th,
+            de_d,
+            de_l,
+            de_th,
+            v_d,
+            w_d,
+            vd_dot,
+            wd_dot,
         )
     else:
         v_r, w_r = kinematic_command(gains, e_d, e_l, e_th, v_s, v_d, w_d)
@@ -512,8 +524,6 @@ def _finite(z):
     )
 
 
-
-
 class LoopState(NamedTuple):
     """Everything the loop carries from one step to the next, so that it can stop and resume.
 
@@ -651,7 +661,12 @@ def run_stretch(inputs, draws, log, state, k0, resume):
         written: ``n_steps + 1``, or fewer if the state became non-finite).
     """
     robot, gains, ref, dist, sim, est = (
-        inputs.robot, inputs.gains, inputs.ref, inputs.dist, inputs.sim, inputs.est
+        inputs.robot,
+        inputs.gains,
+        inputs.ref,
+        inputs.dist,
+        inputs.sim,
+        inputs.est,
     )
     twist_sensor, pose_sensor, accel_std = inputs.twist_sensor, inputs.pose_sensor, inputs.accel_std
     plant, actuator, schedule = inputs.plant, inputs.actuator, inputs.schedule
@@ -677,12 +692,24 @@ def run_stretch(inputs, draws, log, state, k0, resume):
     draw_twist, draw_twist_f = draws.twist, draws.twist_faults
     draw_pose, draw_pose_f, draw_process = draws.pose, draws.pose_faults, draws.process
     p_qpos, p_qvel, p_ctrl, p_xfrc = plant.qpos, plant.qvel, plant.ctrl, plant.xfrc
-    v_axis, w_axis, gain, v_floor = schedule.v_axis, schedule.w_axis, schedule.gain, schedule.v_floor
+    v_axis, w_axis, gain, v_floor = (
+        schedule.v_axis,
+        schedule.w_axis,
+        schedule.gain,
+        schedule.v_floor,
+    )
     pose_hat, pose_cov, twist_hat, twist_cov = (
-        state.pose_hat, state.pose_cov, state.twist_hat, state.twist_cov
+        state.pose_hat,
+        state.pose_cov,
+        state.twist_hat,
+        state.twist_cov,
     )
     q_pose, tau, hist, z_twist, z_pose = (
-        state.q_pose, state.tau, state.hist, state.z_twist, state.z_pose
+        state.q_pose,
+        state.tau,
+        state.hist,
+        state.z_twist,
+        state.z_pose,
     )
     law, hold, act_delay, act_lag = state.law, state.hold, state.act_delay, state.act_lag
     pause, command_in = state.pause, state.command
@@ -707,8 +734,15 @@ def run_stretch(inputs, draws, log, state, k0, resume):
             got_twist = pause[3] > 0.0
             got_pose = pause[4] > 0.0
             seam = (pause[5], pause[6], pause[7], pause[8], pause[9])
-            reference = (pause[10], pause[11], pause[12], pause[13], pause[14], pause[15],
-                         pause[16])
+            reference = (
+                pause[10],
+                pause[11],
+                pause[12],
+                pause[13],
+                pause[14],
+                pause[15],
+                pause[16],
+            )
         else:
             slot = k % hist.shape[0]
             for i in range(5):
@@ -810,8 +844,7 @@ def run_stretch(inputs, draws, log, state, k0, resume):
                 _store(sz, z, law, (e_held, pp_tau, pp_vf, pp_wf), hold, held)
                 return True, k
         # The controller: its law at an update step, its held command in between.
-        error = tracking_error(seam[0], seam[1], seam[2], reference[0], reference[1],
-                               reference[2])
+        error = tracking_error(seam[0], seam[1], seam[2], reference[0], reference[1], reference[2])
         if update:
             if external:
                 cmd = (command_in[0], command_in[1], command_in[2], command_in[3])
@@ -857,8 +890,15 @@ def run_stretch(inputs, draws, log, state, k0, resume):
             if actuated:
                 r, l = robot.wheel_radius, robot.half_track
                 app_r, app_l, saturated = actuate(
-                    actuator, act_delay, act_lag, k, tau_r, tau_l,
-                    (z[3] + l * z[4]) / r, (z[3] - l * z[4]) / r, dt,
+                    actuator,
+                    act_delay,
+                    act_lag,
+                    k,
+                    tau_r,
+                    tau_l,
+                    (z[3] + l * z[4]) / r,
+                    (z[3] - l * z[4]) / r,
+                    dt,
                 )
             else:
                 app_r, app_l = cut_r, cut_l
@@ -913,7 +953,18 @@ def run_stretch(inputs, draws, log, state, k0, resume):
             moved = (x, y, th, v, w, z[5])
         else:
             moved = integrate_step(
-                sim.integrator, t, z, dt, app_r, app_l, a_v, a_w, robot, gains, ref, dist,
+                sim.integrator,
+                t,
+                z,
+                dt,
+                app_r,
+                app_l,
+                a_v,
+                a_w,
+                robot,
+                gains,
+                ref,
+                dist,
                 sim.mode,
             )
         z = _next_state(moved, z[5], e_held, dt, gains, sim.mode)

@@ -54,7 +54,9 @@ def controller_for(scenario) -> Controller:
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
-        raise InputError(f"controller.spec {spec!r}: cannot import {module_name!r}: {exc}") from None
+        raise InputError(
+            f"controller.spec {spec!r}: cannot import {module_name!r}: {exc}"
+        ) from None
     cls = getattr(module, class_name, None)
     if cls is None:
         raise InputError(f"controller.spec {spec!r}: {module_name!r} has no {class_name!r}")

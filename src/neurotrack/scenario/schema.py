@@ -49,8 +49,8 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 from neurotrack.params import (
     CONTROLLER,
     DISTURBANCE,
-    HOLD,
     ESTIMATOR,
+    HOLD,
     INTEGRATOR,
     MODE,
     PLANT,
@@ -451,13 +451,9 @@ class ControllerConfig(BaseModel):
         description="command between updates: ramp (it moves on at its rates) or zero (held "
         "constant, rates read as 0)",
     )
-    v_min: float = Field(
-        0.0, description="lowest linear command, m/s (pure_pursuit, mpc); < v_max"
-    )
+    v_min: float = Field(0.0, description="lowest linear command, m/s (pure_pursuit, mpc); < v_max")
     v_max: float = Field(1.0, gt=0, description="highest linear command, m/s (pure_pursuit, mpc)")
-    omega_max: float = Field(
-        2.5, gt=0, description="bound of |ω_r|, rad/s (pure_pursuit, mpc)"
-    )
+    omega_max: float = Field(2.5, gt=0, description="bound of |ω_r|, rad/s (pure_pursuit, mpc)")
     accel_max: float = Field(2.5, gt=0, description="bound of |v̇_r|, m/s² (mpc)")
     angular_accel_max: float = Field(3.2, gt=0, description="bound of |ω̇_r|, rad/s² (mpc)")
     spec: str | None = Field(
