@@ -84,7 +84,7 @@ def filterpy_loop(scenario):
         True poses and the UKF's estimates, shapes (T, 3).
     """
     inputs, draws = kernel_inputs(scenario)
-    robot, gains, ref, dist, sim, est, tw, po, accel, z0, _ = inputs
+    robot, gains, ref, dist, sim, est, tw, po, accel, z0 = inputs[:10]
     dt = sim.dt
     kf = KalmanFilter(dim_x=2, dim_z=2, dim_u=2)
     kf.F, kf.H, kf.B, kf.Q, kf.R = np.eye(2), np.eye(2), est.kf_b, est.kf_q, est.kf_r
