@@ -50,7 +50,7 @@ SCAN_HORIZON = 5.0
 SCAN_STEP = 0.05
 """... every SCAN_STEP s, then refines the best one by Newton."""
 
-LOOKAHEAD_STEPS = 4
+LOOKAHEAD_STEPS = 8
 """Most Newton steps of the look-ahead root (it stops once a step is below ``NEWTON_TOL``)."""
 
 V_FLOOR = 0.05
@@ -212,7 +212,7 @@ def lookahead(ref, tau_p, x, y, l_d):
     Solves g(τ) = |p_d(τ) − p|² − L² = 0 for τ > τ_p with L = √(L_d² + d²),
     d = |p_d(τ_p) − p|. On the path L = L_d; off it the target is about L_d of arc ahead of
     the projection, and a root exists since g(τ_p) = −L_d² < 0. Newton with
-    g' = 2(p_d − p)·ṗ_d from τ_p + L_d/v_d(τ_p) (exact on a line), at most 4 steps, each
+    g' = 2(p_d − p)·ṗ_d from τ_p + L_d/v_d(τ_p) (exact on a line), at most 8 steps, each
     kept in [τ_p, τ_p + 3L_d/max(v_d, 0.05)] and before the reference's end.
 
     Parameters
