@@ -75,6 +75,14 @@ def test_bad_python_spec_is_one_clear_error(monkeypatch):
             simulate(_scenario(**{"controller.kind": "python", "controller.spec": spec}))
 
 
+def test_a_python_controller_is_refused_by_the_kinematic_loop():
+    from neurotrack.errors import InputError
+
+    sc = _scenario(**IDEAL, **{"sim.mode": "kinematic", "controller.kind": "conventional"})
+    with pytest.raises(InputError, match="dynamic loop"):
+        simulate(sc, controller=_example_controller()())
+
+
 def test_a_non_finite_command_stops_the_run():
     class Broken:
         def reset(self, scenario):

@@ -148,6 +148,11 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     dt, n_rows = inputs.sim.dt, inputs.sim.n_steps + 1
     log = np.full((n_rows, N_COLUMNS), np.nan)
     if controller is not None:
+        if scenario.sim.mode != "dynamic":
+            raise InputError(
+                'a Python controller drives the dynamic loop; set sim.mode = "dynamic" '
+                f"(got {scenario.sim.mode!r})"
+            )
         inputs = inputs._replace(gains=inputs.gains._replace(kind=PYTHON))
     elif is_external(inputs.gains.kind):
         controller = controller_for(scenario)
