@@ -121,7 +121,10 @@ def test_projection_is_the_nearest_point(kind):
         assume(tau0 - 0.99 < expected < tau0 + 0.99)
         lag = data.draw(st.floats(0.0, 0.05))
         got = projection(ref, max(expected - lag, 0.0), p[0], p[1])
-        assert got == pytest.approx(expected, abs=1e-7)
+        # Near the minimum the distance is flat to rounding, so the oracle's time is good to
+        # ~1e-7 s only: the projection must be as near as the oracle's point, and close to it.
+        assert dist2(kind, got, p) <= dist2(kind, expected, p) * (1 + 1e-12) + 1e-15
+        assert got == pytest.approx(expected, abs=1e-6)
 
     check()
 
@@ -136,7 +139,10 @@ def test_initial_projection_is_the_nearest_point(kind):
         tau0, p = near_path(data.draw, kind, 0.2, 4.8, 0.3)
         expected = scan_argmin(kind, p, 0.0, tau0 + 2.0)
         assume(expected < tau0 + 1.99)
-        assert initial_projection(ref, p[0], p[1], np.inf) == pytest.approx(expected, abs=1e-7)
+        got = initial_projection(ref, p[0], p[1], np.inf)
+        # As in the warm-started test: as near as the oracle's point, and close to its time.
+        assert dist2(kind, got, p) <= dist2(kind, expected, p) * (1 + 1e-12) + 1e-15
+        assert got == pytest.approx(expected, abs=1e-6)
 
     check()
 
