@@ -312,8 +312,8 @@ def test_docs_scenarios_md_is_up_to_date():
 def test_docs_document_every_field_of_every_section():
     found = blocks(DOC.read_text(encoding="utf-8"))
     expected = section_models()
-    # Top level, 11 plain tables, 3 tables inside [controller], 6 reference kinds.
-    assert len(expected) == 1 + 11 + 3 + 6
+    # Top level, 12 plain tables ([tune] too), 3 tables inside [controller], 6 reference kinds.
+    assert len(expected) == 1 + 12 + 3 + 6
     for heading, model in expected.items():
         assert heading in found, f"no section {heading!r}"
         table = rows(found[heading])

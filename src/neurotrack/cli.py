@@ -829,6 +829,239 @@ def benchmark(
         typer.echo(f"results written to {out_dir}", err=True)
 
 
+def _merge_params(table: Sequence[str], given: Sequence[str]) -> list[str]:
+    """The scenario's [tune] ranges with the command line's: a --param replaces the
+    range of its key and adds the others."""
+    from neurotrack.experiments.tune import parse_param
+
+    ranges = {parse_param(text).key: text for text in table}
+    for text in given:
+        ranges[parse_param(text).key] = text
+    return list(ranges.values())
+
+
+def _interval_text(figures) -> str:
+    i = figures.interval
+    return f"{_format_value(json_value(i.mean))} [{_format_value(json_value(i.low))}, " + (
+        f"{_format_value(json_value(i.high))}]"
+    )
+
+
+@app.command()
+def tune(
+    scenario: ScenarioArg,
+    params: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--param",
+            metavar="KEY=LO:HI[:log][:int]",
+            help="A setting to tune and its range, e.g. --param controller.c1=0.1:20:log "
+            "(repeatable; :log draws in log scale, :int whole numbers). Adds to, or "
+            "replaces by key, the params of the scenario's [tune] table.",
+        ),
+    ] = None,
+    objectives: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--objective",
+            metavar="METRIC",
+            help="A metric to minimise (repeatable; two or more give a Pareto front). "
+            "Default: the objectives of the scenario's [tune] table.",
+        ),
+    ] = None,
+    trials: Annotated[
+        int,
+        typer.Option(
+            "--trials",
+            min=1,
+            help="Finished trials the study should hold; a rerun with more continues it.",
+        ),
+    ] = 50,
+    runs_per_trial: Annotated[
+        int,
+        typer.Option(
+            "--runs-per-trial",
+            min=1,
+            help="K: every trial runs the same seeds sim.seed + 0 … K − 1 (common random numbers).",
+        ),
+    ] = 16,
+    constraints: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--constraint",
+            metavar="METRIC<=BOUND",
+            help="A bound on a metric's statistic, e.g. --constraint peak_torque<=15 "
+            "(repeatable; >= too). Default: the scenario's [tune] constraints.",
+        ),
+    ] = None,
+    statistic: Annotated[
+        str,
+        typer.Option(
+            "--statistic",
+            help="Of each metric over the K seeds: mean, or cvar90 (the mean of the worst 10 %).",
+        ),
+    ] = "mean",
+    sampler: Annotated[
+        str | None,
+        typer.Option(
+            "--sampler",
+            help="tpe, cmaes, gp or nsga2 (default: tpe, or nsga2 for two objectives or more).",
+        ),
+    ] = None,
+    sampler_seed: Annotated[
+        int,
+        typer.Option(
+            "--seed",
+            min=0,
+            help="Seed of the sampler: the same command gives the same study (in one "
+            "process). The run seeds come from sim.seed (--set sim.seed=N).",
+        ),
+    ] = 0,
+    heldout: Annotated[
+        int,
+        typer.Option(
+            "--heldout",
+            min=2,
+            help="Held-out seeds sim.seed + 1000000 + 0 … N − 1 the best point is re-run on.",
+        ),
+    ] = 64,
+    storage: Annotated[
+        str | None,
+        typer.Option(
+            "--storage",
+            metavar="URL",
+            help="Optuna storage of the study (default: sqlite:///OUT/study.db). A server "
+            "database, e.g. postgresql://user@host/db, lets several machines run the "
+            "same command on one study.",
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Output directory (default: out/<scenario name>-tune). Run again with "
+            "the same --out, the study resumes.",
+        ),
+    ] = None,
+    sets: Sets = None,
+    no_figures: Annotated[
+        bool, typer.Option("--no-figures", "--no-plots", help="Do not draw the figures.")
+    ] = False,
+    quiet: Quiet = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print only the summary, as JSON.")
+    ] = False,
+) -> None:
+    """Tune a scenario's settings with Optuna over common seeds; validate the best on
+    held-out seeds; write study.db, trials.csv, summary.json, best.toml, figures/.
+
+    Exit 1 when no trial met the constraints or every trial failed (trials.csv and
+    summary.json are written then, best.toml is not).
+    """
+    from neurotrack.experiments.tune import (
+        InfeasibleError,
+        finished,
+        plan_tune,
+        require_optuna,
+        run_study,
+        validate,
+    )
+    from neurotrack.io.benchmark import _json_ready
+    from neurotrack.io.tune import default_storage, prepare_tune_dir, write_tune
+
+    loaded = _load(scenario, sets or [], None)
+    with _exit_codes(), _warnings_to_stderr():
+        spec = plan_tune(
+            loaded,
+            _merge_params(loaded.tune.params, params or []),
+            objectives or loaded.tune.objectives,
+            constraints if constraints else loaded.tune.constraints,
+            statistic=statistic,
+            trials=trials,
+            runs_per_trial=runs_per_trial,
+            sampler=sampler,
+            sampler_seed=sampler_seed,
+            heldout=heldout,
+        )
+    _require_physics([loaded])
+    out_dir = out if out is not None else Path("out") / f"{loaded.name}-tune"
+    with _exit_codes(out_dir):
+        require_optuna()  # before anything is written
+        prepare_tune_dir(spec, out_dir)
+    url = storage or default_storage(out_dir)
+    first = spec.objectives[0]
+    try:
+        with _interruptible(), _progress(not (quiet or as_json)) as progress, _exit_codes(out_dir):
+            task = progress.add_task(
+                f"{spec.trials} trials of {spec.runs_per_trial} runs (a first run compiles, ~20 s)",
+                total=spec.trials + 1,
+            )
+
+            def on_trial(study, trial) -> None:
+                done = finished(study)
+                if len(spec.objectives) == 1:
+                    values = [
+                        t.value for t in study.get_trials(deepcopy=False) if t.value is not None
+                    ]
+                    best = f"best {first} {min(values):.4g}" if values else "no complete trial"
+                else:
+                    best = f"{len(study.best_trials)} Pareto points"
+                progress.update(
+                    task, completed=done, description=f"trial {done}/{spec.trials}: {best}"
+                )
+
+            study = run_study(spec, url, on_trial=on_trial)
+            progress.update(task, description="validating on the held-out seeds")
+            result = validate(spec, study)
+            write_tune(result, out_dir, figures=not no_figures)
+            progress.update(task, completed=spec.trials + 1)
+    except (_Interrupted, KeyboardInterrupt) as exc:
+        code = 143 if isinstance(exc, _Interrupted) else 130
+        raise _fail(
+            f"interrupted; the finished trials are kept in {url}; run the same command "
+            "again to resume",
+            code,
+        ) from None
+    if not result.best:
+        with _exit_codes():
+            raise InfeasibleError(
+                f"{result.message}; trials.csv and summary.json written to {out_dir}"
+            )
+    if as_json:
+        typer.echo(json.dumps(_json_ready(result.summary()), allow_nan=False))
+        return
+    if quiet:
+        return
+    for point in result.best:
+        values = ", ".join(f"{k} = {_format_value(v)}" for k, v in point.params.items())
+        table = Table(title=f"{loaded.name}: trial {point.number}: {values}")
+        for column in (
+            "metric",
+            f"tuning {spec.statistic}",
+            "tuning mean [95 %]",
+            f"held-out {spec.statistic}",
+            "held-out mean [95 %]",
+            "unit",
+        ):
+            table.add_column(column, justify="left" if column in ("metric", "unit") else "right")
+        for metric in spec.metrics:
+            tuning, held = point.tuning[metric], point.heldout[metric]
+            table.add_row(
+                Text(metric),
+                Text(_format_value(json_value(tuning.statistic))),
+                Text(_interval_text(tuning)),
+                Text(_format_value(json_value(held.statistic))),
+                Text(_interval_text(held)),
+                Text(METRIC_UNITS[metric]),
+            )
+        _wide_console().print(table)
+    typer.echo(
+        f"{spec.runs_per_trial} tuning seeds, {spec.heldout_seeds.size} held-out seeds; "
+        f"study {spec.study_name} in {url}; results written to {out_dir}",
+        err=True,
+    )
+
+
 def main() -> None:
     """Entry point of the ``neurotrack`` console script."""
     app()

@@ -3,9 +3,10 @@
 :class:`Scenario` holds the sections: :class:`RobotConfig`, a reference (one model per
 ``kind``, :data:`ReferenceConfig`), :class:`InitialConfig`, :class:`ControllerConfig`,
 :class:`EstimatorConfig`, :class:`SensorsConfig`, :class:`NoiseConfig`,
-:class:`DisturbanceConfig`, :class:`SimConfig`, :class:`PlantConfig` and
-:class:`MetricsConfig`. Each field carries its default, its bounds and a description with
-its unit; the docs (docs/scenarios.md) are generated from them (``reference_doc``).
+:class:`DisturbanceConfig`, :class:`SimConfig`, :class:`PlantConfig`,
+:class:`MetricsConfig` and :class:`TuneConfig` (the defaults of ``neurotrack tune``). Each
+field carries its default, its bounds and a description with its unit; the docs
+(docs/scenarios.md) are generated from them (``reference_doc``).
 
 Array layouts and units: ``pose = [x, y, θ]`` in m, m, rad; ``twist = [v, ω]`` in m/s,
 rad/s; points and centres are ``[x, y]`` in m. A covariance matrix is a list of rows in
@@ -813,6 +814,83 @@ class MetricsConfig(BaseModel):
     )
 
 
+def parse_range(text: str) -> tuple[float, float, bool, bool]:
+    """Read a tuning range ``LO:HI`` with optional ``:log`` and ``:int`` flags.
+
+    Returns
+    -------
+    low, high : float
+    log, integer : bool
+
+    Raises
+    ------
+    ValueError
+        Bounds that are not finite numbers, ``LO ≥ HI``, ``:log`` with ``LO ≤ 0``,
+        ``:int`` with fractional bounds, an unknown or repeated flag.
+    """
+    lo_text, _, rest = text.partition(":")
+    hi_text, _, flags_text = rest.partition(":")
+    flags = [f.strip() for f in flags_text.split(":")] if flags_text else []
+    unknown = [f for f in flags if f not in ("log", "int")]
+    if unknown or len(set(flags)) < len(flags):
+        raise ValueError(f"expected LO:HI[:log][:int], got flags {':'.join(flags)!r}")
+    try:
+        low, high = float(lo_text), float(hi_text)
+    except ValueError:
+        raise ValueError(
+            f"expected LO:HI[:log][:int] with numbers LO and HI, got {text!r}"
+        ) from None
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise ValueError(f"the bounds must be finite numbers, got {text!r}")
+    if low >= high:
+        raise ValueError(f"the range must have LO < HI, got {low:g} ≥ {high:g}")
+    if "log" in flags and low <= 0:
+        raise ValueError(f"a :log range needs LO > 0, got {low:g}")
+    if "int" in flags and (low != int(low) or high != int(high)):
+        raise ValueError(f"an :int range needs whole-number bounds, got {text!r}")
+    return low, high, "log" in flags, "int" in flags
+
+
+def _tune_params(items: list[str]) -> list[str]:
+    keys = []
+    for item in items:
+        key, sep, rest = item.partition("=")
+        if not sep or "." not in key:
+            raise ValueError(f"expected KEY=LO:HI[:log][:int] with a dotted key, got {item!r}")
+        parse_range(rest)
+        keys.append(key.strip())
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise ValueError(f"a key has two ranges: {', '.join(twice)}")
+    return items
+
+
+class TuneConfig(BaseModel):
+    """Defaults of ``neurotrack tune`` for this scenario (the scenario's runs ignore them).
+
+    Each entry has the form of the command-line option of the same name: ``params`` holds
+    ``"KEY=LO:HI"`` ranges with optional ``:log`` (drawn uniformly in log scale, LO > 0) and
+    ``:int`` (whole numbers), e.g. ``params = ["controller.c1=0.1:20:log",
+    "controller.c3=0.5:30"]``; ``objectives`` holds metric names (minimised); ``constraints``
+    holds ``"METRIC<=BOUND"`` or ``"METRIC>=BOUND"``. A ``--param`` on the command line replaces
+    the range of its key and adds the others; ``--objective`` and ``--constraint``, when
+    given, replace the lists.
+    """
+
+    model_config = _CONFIG
+
+    params: Annotated[list[str], AfterValidator(_tune_params)] = Field(
+        default_factory=list,
+        description='ranges to tune, "KEY=LO:HI[:log][:int]", one per key',
+    )
+    objectives: list[str] = Field(
+        default_factory=list, description="metrics to minimise (names as in metrics.json)"
+    )
+    constraints: list[str] = Field(
+        default_factory=list, description='bounds on metrics, "METRIC<=BOUND" or "METRIC>=BOUND"'
+    )
+
+
 class Scenario(BaseModel):
     """A complete run description; every section defaults to its model's defaults."""
 
@@ -844,6 +922,7 @@ class Scenario(BaseModel):
     sim: SimConfig = Field(default_factory=SimConfig, description="loop settings")
     plant: PlantConfig = Field(default_factory=PlantConfig, description="the plant driven")
     metrics: MetricsConfig = Field(default_factory=MetricsConfig, description="metric settings")
+    tune: TuneConfig = Field(default_factory=TuneConfig, description="defaults of neurotrack tune")
 
     @field_validator("name")
     @classmethod

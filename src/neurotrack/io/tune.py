@@ -1,0 +1,140 @@
+"""The directory of a tuning study.
+
+::
+
+    OUT/tune.json       the manifest: marks a tune directory and names its study
+    OUT/study.db        the Optuna study (SQLite), written in place as the trials finish:
+                        the state a rerun of the same command resumes from
+    OUT/trials.csv      one row per trial: number, state, parameters, statistics,
+                        feasible, diverged runs
+    OUT/summary.json    the request, the trial counts, each best point's tuning and
+                        held-out figures with 95 % t intervals
+    OUT/best.toml       the scenario with the tuned values, sim.seed the first held-out
+                        seed: ``neurotrack run best.toml`` reproduces its held-out metrics
+    OUT/figures/        history, pareto (two objectives or more), importances,
+                        before_after (.png)
+
+:func:`prepare_tune_dir` makes the directory and its manifest before the study, and
+refuses a directory that is not a tune directory or holds another study;
+:func:`write_tune` writes the other files once the study is validated, each atomically
+(:func:`neurotrack.atomic.write_atomic`, ``figures/`` through
+:func:`neurotrack.atomic.atomic_directory`).  A study without a best point (infeasible,
+or every trial failed) writes ``trials.csv`` and ``summary.json`` only, and removes an
+earlier ``best.toml``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+from pathlib import Path
+
+from neurotrack.atomic import atomic_directory, write_atomic
+from neurotrack.experiments.tune import TuneError, TuneResult, TuneSpec
+from neurotrack.io.benchmark import _json_ready
+from neurotrack.scenario import scenario_to_toml, with_overrides
+from neurotrack.simulate import simulate
+
+MANIFEST = "tune.json"
+STUDY_FILE = "study.db"
+FILES = ("trials.csv", "summary.json", "best.toml")
+"""The files written after the study, besides ``figures/``."""
+
+_FIGURES_MODULE = "neurotrack.plots.tune"
+
+
+def default_storage(out_dir: str | os.PathLike) -> str:
+    """The SQLite URL of ``OUT/study.db`` (absolute, so any working directory resumes it)."""
+    return f"sqlite:///{(Path(out_dir) / STUDY_FILE).resolve()}"
+
+
+def prepare_tune_dir(spec: TuneSpec, out_dir: str | os.PathLike) -> Path:
+    """Make ``out_dir`` a tune directory for ``spec``'s study, or check that it is one.
+
+    Raises
+    ------
+    TuneError
+        ``out_dir`` exists and is not a directory, or is not empty and has no
+        manifest, or its manifest names another study.
+    """
+    out = Path(out_dir)
+    manifest = out / MANIFEST
+    if out.exists():
+        if not out.is_dir():
+            raise TuneError(f"--out {out}: exists and is not a directory")
+        if manifest.is_file():
+            try:
+                held = json.loads(manifest.read_text(encoding="utf-8")).get("study_name")
+            except (ValueError, AttributeError):
+                held = None
+            if held != spec.study_name:
+                raise TuneError(
+                    f"--out {out}: holds the study {held!r}, not this request's "
+                    f"{spec.study_name!r} (another scenario, ranges, objectives, seeds or "
+                    "sampler); use another --out"
+                )
+            return out
+        if any(out.iterdir()):
+            raise TuneError(
+                f"--out {out}: exists and is not a tune directory (no {MANIFEST}); "
+                "use a new or empty directory"
+            )
+    out.mkdir(parents=True, exist_ok=True)
+    data = {"kind": "neurotrack tune", "study_name": spec.study_name}
+    write_atomic(manifest, json.dumps(data, indent=2) + "\n")
+    return out
+
+
+def _save_figures(result: TuneResult, folder: Path) -> list[Path]:
+    # The figures module is written alongside; looked up by name so this module loads
+    # where it is absent (it needs matplotlib and Optuna's matplotlib backend).
+    plots = importlib.import_module(_FIGURES_MODULE)
+    spec = result.spec
+    folder.mkdir(parents=True, exist_ok=True)
+    figures = {"history": plots.figure_history(result.study)}
+    if len(spec.objectives) > 1:
+        figures["pareto"] = plots.figure_pareto(result.study, list(spec.objectives))
+    if len(spec.params) > 1:
+        figures["importances"] = plots.figure_importances(result.study)
+    if result.best_scenario is not None:
+        seed = int(spec.heldout_seeds[0])
+        before = simulate(with_overrides(spec.scenario, {"sim.seed": seed}, "held-out seed"))
+        figures["before_after"] = plots.figure_before_after(before, simulate(result.best_scenario))
+    paths = []
+    for name, fig in figures.items():
+        path = folder / f"{name}.png"
+        fig.savefig(path, dpi=120)
+        fig.clf()
+        paths.append(path)
+    return paths
+
+
+def write_tune(result: TuneResult, out_dir: str | os.PathLike, figures: bool = True) -> Path:
+    """Write ``trials.csv``, ``summary.json``, ``best.toml`` and ``figures/``.
+
+    Parameters
+    ----------
+    result : neurotrack.experiments.tune.TuneResult
+    out_dir : path
+        A directory made by :func:`prepare_tune_dir`.
+    figures : bool
+        Draw ``figures/`` too (when there is a best point).
+
+    Returns
+    -------
+    Path
+        ``out_dir``.
+    """
+    out = Path(out_dir)
+    summary = json.dumps(_json_ready(result.summary()), indent=2, allow_nan=False) + "\n"
+    write_atomic(out / "trials.csv", result.trials_csv())
+    write_atomic(out / "summary.json", summary)
+    if result.best_scenario is None:
+        (out / "best.toml").unlink(missing_ok=True)
+        return out
+    write_atomic(out / "best.toml", scenario_to_toml(result.best_scenario))
+    if figures:
+        with atomic_directory(out / "figures") as tmp:
+            _save_figures(result, tmp)
+    return out
