@@ -10,8 +10,9 @@ minimised.  A trial with a diverged run or a non-finite statistic is a *failed* 
 (Optuna's state FAIL), never a crash of the study.
 
 Constraints (``peak_torque<=15``, :class:`Constraint`) take the same statistic of their
-metric and reach the sampler through Optuna's ``constraints_func``: TPE, GP and NSGA-II
-prefer the feasible trials.  The value ``statistic − bound`` (``<=``) or
+metric and reach the sampler through Optuna's constraint support
+(``Trial.set_constraint`` in Optuna 5, ``constraints_func`` in Optuna 4): TPE, GP and
+NSGA-II prefer the feasible trials.  The value ``statistic − bound`` (``<=``) or
 ``bound − statistic`` (``>=``) is stored in the trial's user attributes; ≤ 0 is feasible.
 
 After the study, :func:`validate` re-runs the best trial (one objective) or every point of
@@ -438,7 +439,9 @@ def _constraints_of(trial) -> tuple[float, ...]:
 def make_sampler(spec: TuneSpec, seed: int):
     """The Optuna sampler of ``spec.sampler`` with ``seed`` (and the constraints)."""
     optuna = _optuna()
-    given = {"constraints_func": _constraints_of} if spec.constraints else {}
+    # Optuna 5 reads the constraints each trial sets (_objective); Optuna 4 asks this.
+    legacy = spec.constraints and not hasattr(optuna.trial.Trial, "set_constraint")
+    given = {"constraints_func": _constraints_of} if legacy else {}
     if spec.sampler == "tpe":
         return optuna.samplers.TPESampler(seed=seed, **given)
     if spec.sampler == "gp":
@@ -452,26 +455,28 @@ class _TrialFailed(RunError):
     """A trial whose runs diverged or whose statistic is not finite: state FAIL."""
 
 
-def evaluate(spec: TuneSpec, values: Mapping[str, object], seeds: np.ndarray) -> np.ndarray:
-    """Each seed's metrics for a parameter set.
+def evaluate(
+    spec: TuneSpec, values: Mapping[str, object], seeds: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """Each seed's metrics for a parameter set, and how many runs diverged.
 
     Returns
     -------
-    ndarray, shape (len(seeds), len(spec.metrics))
+    metrics : ndarray, shape (len(seeds), len(spec.metrics))
         NaN rows for diverged runs.
+    diverged : int
     """
     batch = simulate_batch(tuned_scenario(spec, values), seeds=seeds)
     columns = [METRIC_INDEX[m] for m in spec.metrics]
     out = batch.metrics[:, columns].copy()
     out[batch.diverged] = np.nan
-    return out
+    return out, int(batch.diverged.sum())
 
 
 def _objective(spec: TuneSpec) -> Callable[[Any], tuple[float, ...]]:
     def objective(trial) -> tuple[float, ...]:
         values = {p.key: p.suggest(trial) for p in spec.params}
-        per_seed = evaluate(spec, values, spec.tuning_seeds)
-        diverged = int(np.isnan(per_seed).all(axis=1).sum())
+        per_seed, diverged = evaluate(spec, values, spec.tuning_seeds)
         stats = {m: statistic(per_seed[:, j], spec.statistic) for j, m in enumerate(spec.metrics)}
         trial.set_user_attr("diverged", diverged)
         trial.set_user_attr("statistics", {m: float_text(v) for m, v in stats.items()})
@@ -480,7 +485,11 @@ def _objective(spec: TuneSpec) -> Callable[[Any], tuple[float, ...]]:
         bad = [m for m, v in stats.items() if not math.isfinite(v)]
         if bad:
             raise _TrialFailed(f"no finite value of {', '.join(bad)}")
-        trial.set_user_attr("constraints", [c.violation(stats[c.metric]) for c in spec.constraints])
+        violations = [c.violation(stats[c.metric]) for c in spec.constraints]
+        trial.set_user_attr("constraints", violations)
+        if hasattr(trial, "set_constraint"):
+            for c, v in zip(spec.constraints, violations, strict=True):
+                trial.set_constraint(c.text(), v)
         return tuple(stats[m] for m in spec.objectives)
 
     return objective
@@ -614,8 +623,7 @@ class TunedPoint:
     heldout_first: dict[str, float]
 
 
-def _figures(spec: TuneSpec, per_seed: np.ndarray) -> dict[str, Figures]:
-    diverged = int(np.isnan(per_seed).all(axis=1).sum())
+def _figures(spec: TuneSpec, per_seed: np.ndarray, diverged: int) -> dict[str, Figures]:
     return {
         m: Figures(statistic(per_seed[:, j], spec.statistic), t_interval(per_seed[:, j]), diverged)
         for j, m in enumerate(spec.metrics)
@@ -758,13 +766,14 @@ def validate(spec: TuneSpec, study) -> TuneResult:
         params = dict(by_number[n].params)
         tuning = evaluate(spec, params, spec.tuning_seeds)
         heldout = evaluate(spec, params, spec.heldout_seeds)
+        first = heldout[0][0]
         best.append(
             TunedPoint(
                 n,
                 params,
-                _figures(spec, tuning),
-                _figures(spec, heldout),
-                {m: float(heldout[0, j]) for j, m in enumerate(spec.metrics)},
+                _figures(spec, *tuning),
+                _figures(spec, *heldout),
+                {m: float(first[j]) for j, m in enumerate(spec.metrics)},
             )
         )
     scenario = tuned_scenario(spec, best[0].params, int(spec.heldout_seeds[0]))
