@@ -3,6 +3,7 @@ constraints, failures), the held-out validation and the tune directory."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import subprocess
@@ -168,6 +169,16 @@ def test_cli_refuses_an_out_dir_that_is_not_a_tune_directory(tmp_path):
     assert result.exit_code == 2
     assert "not a tune directory" in result.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+@pytest.mark.parametrize(("sampler", "package"), [("cmaes", "cmaes"), ("gp", "torch")])
+def test_a_sampler_without_its_package_is_refused_by_name(monkeypatch, sampler, package):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == package else real(name, *a)
+    )
+    with pytest.raises(TuneError, match=f"pip install {package}"):
+        plan_tune(short(), ["controller.c1=1:5"], ["position_rmse"], sampler=sampler)
 
 
 def test_missing_optuna_names_the_extra(monkeypatch):
@@ -421,6 +432,25 @@ def test_diverging_trials_are_failed_trials(tmp_path):
         assert (state == "FAIL") == bool(diverged)
     result = validate(spec, study)
     assert result.best[0].params["controller.c4"] < 500
+
+
+def test_values_that_break_a_check_across_keys_are_failed_trials(tmp_path):
+    # Each bound alone is a valid scenario; together v_min ≥ v_max is not.
+    spec = plan_tune(
+        short(),
+        ["controller.v_min=0:0.9", "controller.v_max=0.5:2"],
+        ["position_rmse"],
+        trials=10,
+        runs_per_trial=2,
+        heldout=2,
+    )
+    trials = run_study(spec, sqlite(tmp_path / "s.db")).get_trials()
+    assert len(trials) == 10
+    for t in trials:
+        bad = t.params["controller.v_min"] >= t.params["controller.v_max"]
+        assert (t.state.name == "FAIL") == bad
+        assert ("v_min" in t.user_attrs["invalid"]) if bad else "invalid" not in t.user_attrs
+    assert any(t.state.name == "FAIL" for t in trials)
 
 
 def test_best_toml_reproduces_the_heldout_metric_bit_for_bit(tmp_path):

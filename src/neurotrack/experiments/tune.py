@@ -6,8 +6,9 @@ it on the same K *tuning seeds* ``sim.seed + 0 … K − 1`` (common random numb
 :func:`neurotrack.batch.simulate_batch`.  Its value per objective is a statistic of the
 metric over the seeds (:func:`statistic`): the mean, or the conditional value at risk at
 90 % (the mean of the worst 10 % of the seeds, at least one).  Every objective is
-minimised.  A trial with a diverged run or a non-finite statistic is a *failed* trial
-(Optuna's state FAIL), never a crash of the study.
+minimised.  A trial with a diverged run, a non-finite statistic, or values that together
+break a check of the scenario (``v_min < v_max``) is a *failed* trial (Optuna's state
+FAIL), never a crash of the study.
 
 Constraints (``peak_torque<=15``, :class:`Constraint`) take the same statistic of their
 metric and reach the sampler through Optuna's constraint support
@@ -32,6 +33,7 @@ functions that need it; :func:`parse_param`, :func:`parse_constraint` and
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import math
 import re
@@ -55,6 +57,9 @@ STATISTICS = ("mean", "cvar90")
 SAMPLERS = ("tpe", "cmaes", "gp", "nsga2")
 """The Optuna samplers: TPE (default, one objective), CMA-ES, Gaussian process, NSGA-II
 (default with two or more objectives)."""
+
+SAMPLER_PACKAGES = {"cmaes": ("cmaes", "cmaes"), "gp": ("torch", "torch")}
+"""Samplers that need a package Optuna does not install: module, pip name."""
 
 HELDOUT_OFFSET = 1_000_000
 """The first held-out seed is ``sim.seed + HELDOUT_OFFSET``: never a tuning seed for
@@ -348,7 +353,8 @@ def plan_tune(
     TuneError
         Any of the above violated; a key the scenario does not have or a bound it
         refuses (the message of :func:`neurotrack.scenario.with_overrides`); CMA-ES with
-        several objectives or with constraints (it supports neither).
+        several objectives or with constraints (it supports neither); a sampler whose
+        package is missing (:data:`SAMPLER_PACKAGES`).
     """
     ranges = tuple(parse_param(p) if isinstance(p, str) else p for p in params)
     if not ranges:
@@ -386,6 +392,12 @@ def plan_tune(
         raise TuneError(
             "the CMA-ES sampler takes one objective and no constraints; use tpe or gp "
             "(one objective) or nsga2 (several)"
+        )
+    needs = SAMPLER_PACKAGES.get(chosen)
+    if needs is not None and importlib.util.find_spec(needs[0]) is None:
+        raise TuneError(
+            f"the {chosen} sampler needs the package {needs[0]!r}; install it with "
+            f"pip install {needs[1]}, or choose another --sampler"
         )
     base = int(scenario.sim.seed)
     tuning_seeds = base + np.arange(int(runs_per_trial), dtype=np.int64)
@@ -476,7 +488,14 @@ def evaluate(
 def _objective(spec: TuneSpec) -> Callable[[Any], tuple[float, ...]]:
     def objective(trial) -> tuple[float, ...]:
         values = {p.key: p.suggest(trial) for p in spec.params}
-        per_seed, diverged = evaluate(spec, values, spec.tuning_seeds)
+        try:
+            per_seed, diverged = evaluate(spec, values, spec.tuning_seeds)
+        except ScenarioError as exc:
+            # Values each within its range may still break a check across keys
+            # (v_min < v_max): that set is not a scenario, so the trial fails.
+            trial.set_user_attr("statistics", {})
+            trial.set_user_attr("invalid", str(exc).splitlines()[-1].strip())
+            raise _TrialFailed(str(exc)) from None
         stats = {m: statistic(per_seed[:, j], spec.statistic) for j, m in enumerate(spec.metrics)}
         trial.set_user_attr("diverged", diverged)
         trial.set_user_attr("statistics", {m: float_text(v) for m, v in stats.items()})
@@ -500,17 +519,20 @@ def finished(study) -> int:
     that ran to the end (their runs diverged).  A trial cut short by an interrupt (FAIL
     without statistics, or RUNNING forever after a crash) does not count, so a resumed
     study runs it again."""
-    optuna = _optuna()
+    return _counted(_optuna(), study.get_trials(deepcopy=False))
+
+
+def _counted(optuna, trials) -> int:
     state = optuna.trial.TrialState
     return sum(
         t.state == state.COMPLETE or (t.state == state.FAIL and "statistics" in t.user_attrs)
-        for t in study.get_trials(deepcopy=False)
+        for t in trials
     )
 
 
 def run_study(
     spec: TuneSpec,
-    storage: str,
+    storage: str | None,
     on_trial: Callable[[Any, Any], None] | None = None,
     log: bool = False,
 ):
@@ -524,9 +546,10 @@ def run_study(
     Parameters
     ----------
     spec : TuneSpec
-    storage : str
+    storage : str or None
         An Optuna storage URL: ``sqlite:///path/study.db``, a server database
-        (``postgresql://…``, ``mysql://…``) for several machines.
+        (``postgresql://…``, ``mysql://…``) for several machines; None keeps the study
+        in memory (no resume).
     on_trial : callable, optional
         Called as ``on_trial(study, trial)`` after each trial this process ran.
     log : bool
@@ -547,7 +570,7 @@ def run_study(
         optuna.logging.set_verbosity(verbosity)
 
 
-def _run_study(optuna, spec: TuneSpec, storage: str, on_trial):
+def _run_study(optuna, spec: TuneSpec, storage: str | None, on_trial):
     directions = ["minimize"] * len(spec.objectives)
     study = optuna.create_study(
         storage=storage,
@@ -559,12 +582,12 @@ def _run_study(optuna, spec: TuneSpec, storage: str, on_trial):
     study.set_user_attr("spec", spec.manifest())
     objective = _objective(spec)
     callbacks = [] if on_trial is None else [on_trial]
-    while finished(study) < spec.trials:
-        study.sampler = make_sampler(
-            spec, trial_seed(spec.sampler_seed, len(study.get_trials(deepcopy=False)))
-        )
+    while True:
+        trials = study.get_trials(deepcopy=False)
+        if _counted(optuna, trials) >= spec.trials:
+            return study
+        study.sampler = make_sampler(spec, trial_seed(spec.sampler_seed, len(trials)))
         study.optimize(objective, n_trials=1, catch=(_TrialFailed,), callbacks=callbacks)
-    return study
 
 
 @dataclass(frozen=True)
