@@ -8,6 +8,7 @@ import json
 import math
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
@@ -572,3 +573,47 @@ def test_write_tune_without_a_best_point_removes_an_old_best_toml(tmp_path):
     write_tune(result, tmp_path, figures=False)
     assert not (tmp_path / "best.toml").exists()
     assert (tmp_path / "trials.csv").is_file()
+
+
+def test_figures_are_drawn_through_the_plots_module(tmp_path, monkeypatch):
+    # The figures module (neurotrack.plots.tune) is written separately; here a stand-in
+    # with its four functions records what write_tune asks of it.
+    from matplotlib.figure import Figure
+
+    import neurotrack.io.tune as io_tune
+
+    calls: list[str] = []
+
+    def drawer(name):
+        def draw(*args):
+            calls.append(name)
+            if name == "before_after":
+                before, after = args
+                assert before.scenario.sim.seed == after.scenario.sim.seed == HELDOUT_OFFSET
+                assert before.scenario.controller.c1 == 2.0  # the scenario's own gain
+            return Figure()
+
+        return draw
+
+    fake = types.ModuleType("fake_tune_plots")
+    for name in ("history", "pareto", "importances", "before_after"):
+        setattr(fake, f"figure_{name}", drawer(name))
+    monkeypatch.setitem(sys.modules, "fake_tune_plots", fake)
+    monkeypatch.setattr(io_tune, "_FIGURES_MODULE", "fake_tune_plots")
+    spec = plan_tune(
+        short(),
+        ["controller.c1=0.5:5", "controller.c3=1:5"],
+        ["position_rmse", "control_effort"],
+        trials=4,
+        runs_per_trial=2,
+        heldout=2,
+    )
+    result = validate(spec, run_study(spec, sqlite(tmp_path / "s.db")))
+    write_tune(result, tmp_path / "out", figures=True)
+    assert calls == ["history", "pareto", "importances", "before_after"]
+    assert sorted(p.name for p in (tmp_path / "out" / "figures").iterdir()) == [
+        "before_after.png",
+        "history.png",
+        "importances.png",
+        "pareto.png",
+    ]

@@ -117,7 +117,7 @@ def write_tune(result: TuneResult, out_dir: str | os.PathLike, figures: bool = T
     ----------
     result : neurotrack.experiments.tune.TuneResult
     out_dir : path
-        A directory made by :func:`prepare_tune_dir`.
+        Usually a directory made by :func:`prepare_tune_dir` (made if absent).
     figures : bool
         Draw ``figures/`` too (when there is a best point).
 
@@ -127,6 +127,7 @@ def write_tune(result: TuneResult, out_dir: str | os.PathLike, figures: bool = T
         ``out_dir``.
     """
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     summary = json.dumps(_json_ready(result.summary()), indent=2, allow_nan=False) + "\n"
     write_atomic(out / "trials.csv", result.trials_csv())
     write_atomic(out / "summary.json", summary)
