@@ -12,11 +12,14 @@ import types
 from pathlib import Path
 
 import numpy as np
+import optuna
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from matplotlib.figure import Figure
 from typer.testing import CliRunner
 
+import neurotrack.io.tune as io_tune
 from neurotrack.batch import simulate_batch
 from neurotrack.cli import app
 from neurotrack.errors import InputError
@@ -578,10 +581,6 @@ def test_write_tune_without_a_best_point_removes_an_old_best_toml(tmp_path):
 def test_figures_are_drawn_through_the_plots_module(tmp_path, monkeypatch):
     # The figures module (neurotrack.plots.tune) is written separately; here a stand-in
     # with its four functions records what write_tune asks of it.
-    from matplotlib.figure import Figure
-
-    import neurotrack.io.tune as io_tune
-
     calls: list[str] = []
 
     def drawer(name):
@@ -617,3 +616,23 @@ def test_figures_are_drawn_through_the_plots_module(tmp_path, monkeypatch):
         "importances.png",
         "pareto.png",
     ]
+
+
+def test_a_trial_cut_short_is_not_counted_so_the_resumed_study_reruns_it(tmp_path):
+    spec = plan_tune(
+        short(), ["controller.c1=0.5:5"], ["position_rmse"], trials=3, runs_per_trial=2, heldout=2
+    )
+    url = sqlite(tmp_path / "s.db")
+    run_study(spec, url)
+    study = optuna.load_study(study_name=spec.study_name, storage=url)
+    cut = study.ask()  # interrupted before its runs ended: FAIL without statistics
+    study.tell(cut, state=optuna.trial.TrialState.FAIL)
+    study.ask()  # a process that crashed mid-trial: RUNNING for ever
+    more = plan_tune(
+        short(), ["controller.c1=0.5:5"], ["position_rmse"], trials=5, runs_per_trial=2, heldout=2
+    )
+    trials = run_study(more, url).get_trials()
+    assert [t.number for t in trials] == list(range(7))
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 3 + ["FAIL", "RUNNING"] + [
+        "COMPLETE"
+    ] * 2
