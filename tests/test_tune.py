@@ -28,6 +28,7 @@ from neurotrack.experiments.tune import (
     Constraint,
     ParamRange,
     TuneError,
+    constraint_statistic,
     parse_constraint,
     parse_param,
     plan_tune,
@@ -210,6 +211,13 @@ def test_cvar90_lies_between_the_mean_and_the_maximum(values):
     assert mean - 1e-6 * (1 + abs(mean)) <= cvar <= x.max() + 1e-9
     worst = max(1, math.ceil(0.1 * x.size - 1e-9))
     assert cvar == pytest.approx(np.sort(x)[::-1][:worst].mean(), rel=1e-12, abs=1e-9)
+
+
+def test_cvar90_of_a_lower_bound_takes_the_smallest_values():
+    spec = plan_tune(short(), ["controller.c1=1:5"], ["position_rmse"], statistic="cvar90")
+    x = np.arange(1.0, 21.0)
+    assert constraint_statistic(x, spec, parse_constraint("settling_time>=0")) == 1.5
+    assert constraint_statistic(x, spec, parse_constraint("settling_time<=0")) == 19.5
 
 
 def test_seeds_are_common_and_disjoint():

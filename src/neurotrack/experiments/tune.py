@@ -11,7 +11,8 @@ break a check of the scenario (``v_min < v_max``) is a *failed* trial (Optuna's 
 FAIL), never a crash of the study.
 
 Constraints (``peak_torque<=15``, :class:`Constraint`) take the same statistic of their
-metric and reach the sampler through Optuna's constraint support
+metric (with cvar90, over the tail that can break the bound: the largest values for ``<=``,
+the smallest for ``>=``) and reach the sampler through Optuna's constraint support
 (``Trial.set_constraint`` in Optuna 5, ``constraints_func`` in Optuna 4): TPE, GP and
 NSGA-II prefer the feasible trials.  The value ``statistic − bound`` (``<=``) or
 ``bound − statistic`` (``>=``) is stored in the trial's user attributes; ≤ 0 is feasible.
@@ -37,6 +38,7 @@ import importlib.util
 import json
 import math
 import re
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -464,7 +466,17 @@ def make_sampler(spec: TuneSpec, seed: int):
 
 
 class _TrialFailed(RunError):
-    """A trial whose runs diverged or whose statistic is not finite: state FAIL."""
+    """A trial whose runs diverged, whose statistic is not finite, or whose values are
+    not a valid scenario together: state FAIL."""
+
+
+def constraint_statistic(values: np.ndarray, spec: TuneSpec, c: Constraint) -> float:
+    """The statistic a constraint bounds: ``spec.statistic`` of its metric, over the
+    tail that can break it with cvar90 (the largest values for ``<=``, the smallest for
+    ``>=``)."""
+    if spec.statistic == "cvar90" and c.op == ">=":
+        return -statistic(-np.asarray(values, dtype=float), "cvar90")
+    return statistic(values, spec.statistic)
 
 
 def evaluate(
@@ -504,7 +516,10 @@ def _objective(spec: TuneSpec) -> Callable[[Any], tuple[float, ...]]:
         bad = [m for m, v in stats.items() if not math.isfinite(v)]
         if bad:
             raise _TrialFailed(f"no finite value of {', '.join(bad)}")
-        violations = [c.violation(stats[c.metric]) for c in spec.constraints]
+        violations = [
+            c.violation(constraint_statistic(per_seed[:, spec.metrics.index(c.metric)], spec, c))
+            for c in spec.constraints
+        ]
         trial.set_user_attr("constraints", violations)
         if hasattr(trial, "set_constraint"):
             for c, v in zip(spec.constraints, violations, strict=True):
@@ -570,15 +585,35 @@ def run_study(
         optuna.logging.set_verbosity(verbosity)
 
 
+OPEN_ATTEMPTS = 8
+"""Tries to open the study: processes that start together on a new database race to
+create its tables, and the losers see an integrity error once."""
+
+
+def _open_study(optuna, spec: TuneSpec, storage: str | None):
+    for attempt in range(OPEN_ATTEMPTS):
+        try:
+            return optuna.create_study(
+                storage=storage,
+                study_name=spec.study_name,
+                directions=["minimize"] * len(spec.objectives),
+                load_if_exists=True,
+                sampler=make_sampler(spec, trial_seed(spec.sampler_seed, 0)),
+            )
+        except Exception as exc:
+            # Only the storage's own errors (SQLAlchemy, sqlite3, Optuna's) are retried.
+            if attempt == OPEN_ATTEMPTS - 1 or type(exc).__module__.split(".")[0] not in (
+                "sqlalchemy",
+                "sqlite3",
+                "optuna",
+            ):
+                raise
+            time.sleep(0.05 * 2**attempt)
+    raise AssertionError("unreachable")
+
+
 def _run_study(optuna, spec: TuneSpec, storage: str | None, on_trial):
-    directions = ["minimize"] * len(spec.objectives)
-    study = optuna.create_study(
-        storage=storage,
-        study_name=spec.study_name,
-        directions=directions,
-        load_if_exists=True,
-        sampler=make_sampler(spec, trial_seed(spec.sampler_seed, 0)),
-    )
+    study = _open_study(optuna, spec, storage)
     study.set_user_attr("spec", spec.manifest())
     objective = _objective(spec)
     callbacks = [] if on_trial is None else [on_trial]
