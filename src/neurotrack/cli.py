@@ -966,8 +966,7 @@ def tune(
         run_study,
         validate,
     )
-    from neurotrack.io.benchmark import _json_ready
-    from neurotrack.io.tune import default_storage, prepare_tune_dir, write_tune
+    from neurotrack.io.tune import default_storage, prepare_tune_dir, summary_text, write_tune
 
     loaded = _load(scenario, sets or [], None)
     with _exit_codes(), _warnings_to_stderr():
@@ -989,6 +988,8 @@ def tune(
         require_optuna()  # before anything is written
         prepare_tune_dir(spec, out_dir)
     url = storage or default_storage(out_dir)
+    # A server URL may hold a password: it is not echoed.
+    where = "the --storage database" if storage else str(Path(out_dir) / "study.db")
     first = spec.objectives[0]
     try:
         with _interruptible(), _progress(not (quiet or as_json)) as progress, _exit_codes(out_dir):
@@ -998,11 +999,10 @@ def tune(
             )
 
             def on_trial(study, trial) -> None:
-                done = finished(study)
+                trials = study.get_trials(deepcopy=False)
+                done = finished(trials)
                 if len(spec.objectives) == 1:
-                    values = [
-                        t.value for t in study.get_trials(deepcopy=False) if t.value is not None
-                    ]
+                    values = [t.value for t in trials if t.value is not None]
                     best = f"best {first} {min(values):.4g}" if values else "no complete trial"
                 else:
                     best = f"{len(study.best_trials)} Pareto points"
@@ -1018,7 +1018,7 @@ def tune(
     except (_Interrupted, KeyboardInterrupt) as exc:
         code = 143 if isinstance(exc, _Interrupted) else 130
         raise _fail(
-            f"interrupted; the finished trials are kept in {url}; run the same command "
+            f"interrupted; the finished trials are kept in {where}; run the same command "
             "again to resume",
             code,
         ) from None
@@ -1028,7 +1028,7 @@ def tune(
                 f"{result.message}; trials.csv and summary.json written to {out_dir}"
             )
     if as_json:
-        typer.echo(json.dumps(_json_ready(result.summary()), allow_nan=False))
+        typer.echo(summary_text(result, indent=None), nl=False)
         return
     if quiet:
         return
@@ -1057,7 +1057,7 @@ def tune(
         _wide_console().print(table)
     typer.echo(
         f"{spec.runs_per_trial} tuning seeds, {spec.heldout_seeds.size} held-out seeds; "
-        f"study {spec.study_name} in {url}; results written to {out_dir}",
+        f"study {spec.study_name} in {where}; results written to {out_dir}",
         err=True,
     )
 

@@ -26,6 +26,14 @@ Determinism: the sampler of trial n is seeded with a function of the sampler see
 (:func:`trial_seed`), so the same command in one process gives the same study, trial for
 trial, bit for bit; several processes on one storage each see the trials already in it.
 
+Several processes or machines: every process that runs the same request on the same
+storage works on the same study (the study's name is a digest of the request).  On one
+machine the default SQLite file does (``neurotrack tune … --out DIR`` in several shells);
+across machines give a database server reachable from all of them, e.g.
+``neurotrack tune … --storage postgresql://user:password@host/db`` on each (with its
+driver installed; SQLite over a network file system is not safe).  Each process writes
+its own output directory at the end, from all the trials in the storage.
+
 Optuna is an optional extra (``pip install "neurotrack[tune]"``), imported inside the
 functions that need it; :func:`parse_param`, :func:`parse_constraint` and
 :func:`plan_tune` work without it.
@@ -529,12 +537,18 @@ def _objective(spec: TuneSpec) -> Callable[[Any], tuple[float, ...]]:
     return objective
 
 
-def finished(study) -> int:
-    """Trials of the study that count towards its budget: complete ones, and failed ones
-    that ran to the end (their runs diverged).  A trial cut short by an interrupt (FAIL
-    without statistics, or RUNNING forever after a crash) does not count, so a resumed
-    study runs it again."""
-    return _counted(_optuna(), study.get_trials(deepcopy=False))
+def finished(trials) -> int:
+    """How many of a study's trials count towards its budget: complete ones, and failed
+    ones that ran to the end (diverged runs, invalid values).  A trial cut short by an
+    interrupt (FAIL without statistics, or RUNNING for ever after a crash) does not
+    count, so a resumed study runs it again.
+
+    Parameters
+    ----------
+    trials : sequence of optuna.trial.FrozenTrial
+        ``study.get_trials()``.
+    """
+    return _counted(_optuna(), trials)
 
 
 def _counted(optuna, trials) -> int:

@@ -110,6 +110,12 @@ def _save_figures(result: TuneResult, folder: Path) -> list[Path]:
     return paths
 
 
+def summary_text(result: TuneResult, indent: int | None = 2) -> str:
+    """``summary.json``'s text: the summary with non-finite numbers as null (one line
+    with ``indent=None``)."""
+    return json.dumps(_json_ready(result.summary()), indent=indent, allow_nan=False) + "\n"
+
+
 def write_tune(result: TuneResult, out_dir: str | os.PathLike, figures: bool = True) -> Path:
     """Write ``trials.csv``, ``summary.json``, ``best.toml`` and ``figures/``.
 
@@ -128,9 +134,8 @@ def write_tune(result: TuneResult, out_dir: str | os.PathLike, figures: bool = T
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    summary = json.dumps(_json_ready(result.summary()), indent=2, allow_nan=False) + "\n"
     write_atomic(out / "trials.csv", result.trials_csv())
-    write_atomic(out / "summary.json", summary)
+    write_atomic(out / "summary.json", summary_text(result))
     if result.best_scenario is None:
         (out / "best.toml").unlink(missing_ok=True)
         return out
