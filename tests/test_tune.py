@@ -644,3 +644,27 @@ def test_a_trial_cut_short_is_not_counted_so_the_resumed_study_reruns_it(tmp_pat
     assert [t.state.name for t in trials] == ["COMPLETE"] * 3 + ["FAIL", "RUNNING"] + [
         "COMPLETE"
     ] * 2
+
+
+def test_a_trial_value_is_the_statistic_of_single_runs_on_the_tuning_seeds(tmp_path):
+    # Oracle: each tuning seed simulated alone; cvar90 of 10 values is their maximum.
+    s = short(**{"sim.seed": 3})
+    spec = plan_tune(
+        s,
+        ["controller.c1=0.5:5"],
+        ["position_rmse"],
+        statistic="cvar90",
+        trials=2,
+        runs_per_trial=10,
+        heldout=2,
+    )
+    study = run_study(spec, sqlite(tmp_path / "s.db"))
+    for trial in study.get_trials():
+        c1 = trial.params["controller.c1"]
+        single = [
+            simulate(
+                load_scenario("report", {**SHORT, "controller.c1": c1, "sim.seed": int(k)})
+            ).metrics()["position_rmse"]
+            for k in range(3, 13)
+        ]
+        assert trial.value == max(single)
