@@ -361,13 +361,14 @@ def test_two_processes_on_one_study_reach_the_total(tmp_path):
     for p in procs:
         _, err = p.communicate(timeout=600)
         assert p.returncode == 0, err
-    rows = (out / "trials.csv").read_text(encoding="utf-8").splitlines()[1:]
-    numbers = [int(r.split(",")[0]) for r in rows]
-    states = [r.split(",")[1] for r in rows]
+    # The storage, not trials.csv: each process writes that file from the trials it saw.
+    name = json.loads((out / "tune.json").read_text(encoding="utf-8"))["study_name"]
+    trials = optuna.load_study(study_name=name, storage=sqlite(out / "study.db")).get_trials()
+    numbers = [t.number for t in trials]
     # Each process counts the finished trials before each of its own: at most one over.
     assert 10 <= len(numbers) <= 11
     assert numbers == list(range(len(numbers)))
-    assert set(states) == {"COMPLETE"}
+    assert {t.state.name for t in trials} == {"COMPLETE"}
 
 
 def test_impossible_constraint_is_an_infeasible_study_not_a_crash(tmp_path):
