@@ -64,7 +64,9 @@ LAYERS: dict[str, int] = {
 }
 
 # Optional extras: imported where they are used, so the package works without them.
-OPTIONAL_EXTRAS = frozenset({"mujoco", "dask", "distributed", "pyarrow", "pandas", "osqp"})
+OPTIONAL_EXTRAS = frozenset(
+    {"mujoco", "dask", "distributed", "pyarrow", "pandas", "osqp", "optuna"}
+)
 
 # Modules allowed to defer imports of lower neurotrack layers into functions: module -> the
 # functions allowed to (None: any function). The CLI defers the compiled layers so that
