@@ -211,6 +211,8 @@ def test_pareto_highlight_is_exactly_the_non_dominated_points(pareto):
     fx, fy = _xy(_line(ax, "Pareto front"))
     assert sorted(zip(fx, fy, strict=True)) == expected
     assert len(pareto.best_trials) == len(expected) < len(complete)
+    best = sorted(tuple(t.values) for t in pareto.best_trials)
+    assert sorted(zip(fx, fy, strict=True)) == best
     # Every completed trial is a dot; failed ones are not.
     tx, ty = _xy(_line(ax, "trials"))
     assert sorted(zip(tx, ty, strict=True)) == sorted(map(tuple, points))
@@ -233,6 +235,36 @@ def test_pareto_with_constraints_marks_infeasible_and_fronts_only_the_feasible(c
     fx, fy = _xy(_line(ax, "Pareto front"))
     assert sorted(zip(fx, fy, strict=True)) == expected
     assert ax.get_xlabel() == "objective 0"
+    # Optuna's own front of a constrained study is over the feasible trials too.
+    assert sorted(zip(fx, fy, strict=True)) == sorted(
+        tuple(t.values) for t in constrained.best_trials
+    )
+
+
+def test_neurotrack_tune_records_are_read_names_statistic_and_constraints():
+    """``neurotrack tune`` records its request in the user attribute ``spec`` and each trial's
+    constraint values in ``user_attrs["constraints"]`` (CMA-ES takes no constraints_func)."""
+
+    def objective(trial):
+        x = trial.suggest_float("x", 0.0, 1.0)
+        trial.set_user_attr("constraints", [x - 0.5])
+        return (x - 0.8) ** 2
+
+    study = optuna.create_study(
+        storage=optuna.storages.InMemoryStorage(),
+        sampler=optuna.samplers.RandomSampler(seed=2),
+        study_name="report-abc",
+    )
+    study.set_user_attr("spec", {"objectives": ["peak_torque"], "statistic": "cvar90"})
+    study.optimize(objective, n_trials=12)
+    fig = tune.figure_history(study)
+    (ax,) = fig.axes
+    assert ax.get_ylabel() == "peak_torque (N·m)"
+    assert "cvar90 over the seeds" in fig.get_suptitle()
+    feasible = [t for t in _complete(study) if t.params["x"] <= 0.5]
+    _, by = _xy(_line(ax, "best so far"))
+    np.testing.assert_array_equal(by, np.minimum.accumulate([t.value for t in feasible]))
+    assert len(_xy(_line(ax, "infeasible"))[0]) == len(_complete(study)) - len(feasible)
 
 
 def test_pareto_of_two_objectives_chosen_from_three():

@@ -80,8 +80,15 @@ def _maximise(direction) -> bool:
     return direction.name == "MAXIMIZE"
 
 
+def _spec(study) -> dict:
+    spec = study.user_attrs.get("spec")
+    return spec if isinstance(spec, dict) else {}
+
+
 def objective_names(study) -> list[str]:
-    """The objectives' names: the study's metric names if set, else ``objective 0``, ….
+    """The objectives' names: the study's metric names if set (``Study.set_metric_names``),
+    else the objectives of the request ``neurotrack tune`` records in the study's user
+    attribute ``spec``, else ``objective 0``, ….
 
     Parameters
     ----------
@@ -91,10 +98,14 @@ def objective_names(study) -> list[str]:
     -------
     list of str, one per direction of the study
     """
+    n = len(study.directions)
     names = study.metric_names
-    if names is None:
-        return [f"objective {i}" for i in range(len(study.directions))]
-    return list(names)
+    if names is not None:
+        return list(names)
+    recorded = _spec(study).get("objectives")
+    if isinstance(recorded, list) and len(recorded) == n:
+        return [str(name) for name in recorded]
+    return [f"objective {i}" for i in range(n)]
 
 
 def objective_label(name: str) -> str:
@@ -120,7 +131,9 @@ def trial_constraints(trial) -> tuple[float, ...]:
 
     Both of Optuna's storage formats are read: the list under ``system_attrs["constraints"]``
     (samplers' ``constraints_func``) and one ``system_attrs["constraints:<name>"]`` per
-    ``Trial.set_constraint``.
+    ``Trial.set_constraint``. When neither is there, the list ``neurotrack tune`` keeps in
+    ``user_attrs["constraints"]`` (for every sampler, CMA-ES included, which takes no
+    ``constraints_func``).
 
     Parameters
     ----------
@@ -134,6 +147,8 @@ def trial_constraints(trial) -> tuple[float, ...]:
     attrs = trial.system_attrs
     values = [float(c) for c in attrs.get("constraints") or ()]
     values += [float(v) for k, v in sorted(attrs.items()) if k.startswith("constraints:")]
+    if not values:
+        values = [float(c) for c in trial.user_attrs.get("constraints") or ()]
     return tuple(values)
 
 
@@ -152,7 +167,8 @@ def _trials_summary(trials) -> str:
 
 
 def _study_tag(study) -> str:
-    return f"[{study.study_name}]"
+    statistic = _spec(study).get("statistic")
+    return f"[{study.study_name}" + (f", {statistic} over the seeds]" if statistic else "]")
 
 
 def best_so_far(values: ArrayLike, maximise: bool = False) -> np.ndarray:
@@ -274,10 +290,10 @@ def figure_pareto(study, objectives: Sequence[int | str] | None = None) -> Figur
 
     Artists, in this order: the feasible completed trials (markers, label ``trials``), when
     constraints exist the infeasible ones (``x``, label ``infeasible``), then the front
-    (larger markers joined by a staircase, label ``Pareto front``). For a two-objective study
-    the front is :attr:`optuna.study.Study.best_trials` (feasible trials only, as Optuna
-    defines it); with more objectives it is the front of the two drawn, computed here over
-    the feasible completed trials (:func:`pareto_front_2d`).
+    (larger markers joined by a staircase, label ``Pareto front``): the non-dominated
+    feasible completed trials in the two objectives drawn (:func:`pareto_front_2d`). For a
+    two-objective study that is :attr:`optuna.study.Study.best_trials`; with more
+    objectives, the front of the two drawn.
 
     Parameters
     ----------
@@ -306,13 +322,10 @@ def figure_pareto(study, objectives: Sequence[int | str] | None = None) -> Figur
     complete = [t for t in trials if _state(t) == _COMPLETE]
     constrained = any(trial_constraints(t) for t in complete)
     feasible = [t for t in complete if is_feasible(t)]
-    if len(names) == 2:
-        front = sorted(study.best_trials, key=lambda t: t.number)
-    else:
-        xy = np.array([[t.values[ix], t.values[iy]] for t in feasible], dtype=float)
-        maximise = [_maximise(study.directions[ix]), _maximise(study.directions[iy])]
-        mask = pareto_front_2d(xy.reshape(-1, 2), maximise)
-        front = [t for t, on in zip(feasible, mask, strict=True) if on]
+    xy = np.array([[t.values[ix], t.values[iy]] for t in feasible], dtype=float)
+    maximise = [_maximise(study.directions[ix]), _maximise(study.directions[iy])]
+    mask = pareto_front_2d(xy.reshape(-1, 2), maximise)
+    front = [t for t, on in zip(feasible, mask, strict=True) if on]
 
     def xy_of(ts):
         return (
