@@ -73,6 +73,7 @@ MARKS: dict[str, dict[str, set[str]]] = {
             "test_cli_writes_every_file_and_the_leaderboard_is_scipys_over_benchmark_csv",
             "test_runs_are_the_single_runs_with_the_plans_seeds",
         },
+        "test_tune.py": {"test_two_processes_on_one_study_reach_the_total"},
         "test_controllers.py": {
             "test_python_conventional_law_gives_the_compiled_run",
             "test_laws_converge_to_a_noise_free_reference",

@@ -588,8 +588,8 @@ def test_write_tune_without_a_best_point_removes_an_old_best_toml(tmp_path):
 
 
 def test_figures_are_drawn_through_the_plots_module(tmp_path, monkeypatch):
-    # The figures module (neurotrack.plots.tune) is written separately; here a stand-in
-    # with its four functions records what write_tune asks of it.
+    # A stand-in for neurotrack.plots.tune (whose figures test_plots_tune.py checks) records
+    # what write_tune asks of it.
     calls: list[str] = []
 
     def drawer(name):
@@ -606,8 +606,7 @@ def test_figures_are_drawn_through_the_plots_module(tmp_path, monkeypatch):
     fake = types.ModuleType("fake_tune_plots")
     for name in ("history", "pareto", "importances", "before_after"):
         setattr(fake, f"figure_{name}", drawer(name))
-    monkeypatch.setitem(sys.modules, "fake_tune_plots", fake)
-    monkeypatch.setattr(io_tune, "_FIGURES_MODULE", "fake_tune_plots")
+    monkeypatch.setattr(io_tune, "tune_plots", fake)
     spec = plan_tune(
         short(),
         ["controller.c1=0.5:5", "controller.c3=1:5"],

@@ -25,7 +25,6 @@ earlier ``best.toml``.
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 from pathlib import Path
@@ -33,6 +32,7 @@ from pathlib import Path
 from neurotrack.atomic import atomic_directory, write_atomic
 from neurotrack.experiments.tune import TuneError, TuneResult, TuneSpec
 from neurotrack.io.benchmark import _json_ready
+from neurotrack.plots import tune as tune_plots
 from neurotrack.scenario import scenario_to_toml, with_overrides
 from neurotrack.simulate import simulate
 
@@ -40,8 +40,6 @@ MANIFEST = "tune.json"
 STUDY_FILE = "study.db"
 FILES = ("trials.csv", "summary.json", "best.toml")
 """The files written after the study, besides ``figures/``."""
-
-_FIGURES_MODULE = "neurotrack.plots.tune"
 
 
 def default_storage(out_dir: str | os.PathLike) -> str:
@@ -87,9 +85,7 @@ def prepare_tune_dir(spec: TuneSpec, out_dir: str | os.PathLike) -> Path:
 
 
 def _save_figures(result: TuneResult, folder: Path) -> list[Path]:
-    # The figures module is written alongside; looked up by name so this module loads
-    # where it is absent (it needs matplotlib and Optuna's matplotlib backend).
-    plots = importlib.import_module(_FIGURES_MODULE)
+    plots = tune_plots
     spec = result.spec
     folder.mkdir(parents=True, exist_ok=True)
     figures = {"history": plots.figure_history(result.study)}
