@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from neurotrack.control.lqr import (
     error_matrices,
     gain_schedule,
-    lqr_command,
     lqr_gain,
+    lqr_law,
     scheduled_gain,
 )
 from neurotrack.control.tracking_error import error_rates
@@ -139,6 +139,10 @@ def test_linear_closed_loop_converges_from_an_offset(v_d, omega_d):
 def test_command_is_feed_forward_minus_gain_times_s(e_d, e_l, e_theta, v_d, omega_d):
     k = np.arange(6.0).reshape(2, 3) - 2.5
     s = np.array([e_d, e_l, math.sin(e_theta)])
-    v_r, omega_r = lqr_command(k, e_d, e_l, e_theta, v_d, omega_d)
+    # A one-node schedule holding k; the error's rates do not enter the command.
+    one = np.zeros(1)
+    v_r, omega_r, _, _ = lqr_law(
+        one, one, k[None, None], 1e-9, e_d, e_l, e_theta, 0.0, 0.0, 0.0, v_d, omega_d, 0.0, 0.0
+    )
     assert v_r == pytest.approx(v_d * math.cos(e_theta) - k[0] @ s, abs=1e-12)
     assert omega_r == pytest.approx(omega_d - k[1] @ s, abs=1e-12)

@@ -62,6 +62,18 @@ def actuator_off(torque_limit: float) -> Actuator:
 
 
 @njit(cache=True)
+def actuator_on(act):
+    """Whether any element of the chain differs from :func:`actuator_off` (the limit aside)."""
+    return (
+        act.dead_band > 0.0
+        or act.gain != 1.0
+        or act.delay_steps > 0
+        or act.time_constant > 0.0
+        or math.isfinite(act.wheel_speed_limit)
+    )
+
+
+@njit(cache=True)
 def dead_band(u, width):
     """Continuous dead-zone: 0 if |u| ≤ δ, else u − δ·sign u (N·m); δ = 0 returns u itself."""
     if width == 0.0:

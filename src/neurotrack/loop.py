@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from neurotrack.actuators import Actuator, actuate
+from neurotrack.actuators import Actuator, actuate, actuator_on
 from neurotrack.control.backstepping import (
     kinematic_command,
     kinematic_command_rate,
@@ -317,8 +317,8 @@ def pose_nees(x, y, theta, mean, cov):
 
 
 @njit(cache=True, inline="always")
-def _law(reference, seam, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
-    """A compiled kinematic law at an update: tracking error → command → command rate.
+def _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
+    """A compiled kinematic law at an update: command → command rate.
 
     Parameters
     ----------
@@ -326,6 +326,8 @@ def _law(reference, seam, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
         (x_d, y_d, θ_d, v_d, ω_d, v̇_d, ω̇_d) at t, see ``reference_state``.
     seam : tuple of 5 float
         The estimate (x̂, ŷ, θ̂, v̂, ω̂) the controller reads.
+    error : tuple of 3 float
+        The controller's tracking error (e_D, e_L, e_θ) (33) of ``seam`` against ``reference``.
     v_s : float
         Neuron state, m/s.
     gains : Gains
@@ -337,12 +339,12 @@ def _law(reference, seam, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
     Returns
     -------
     tuple
-        (the controller's tracking error (e_D, e_L, e_θ) (33); the command (v_r, ω_r, v̇_r,
-        ω̇_r); the seam as used, whose (v̂, ω̂) are (v_r, ω_r) in the kinematic mode).
+        (the command (v_r, ω_r, v̇_r, ω̇_r); the seam as used, whose (v̂, ω̂) are (v_r, ω_r)
+        in the kinematic mode).
     """
     x_h, y_h, th_h, v_h, w_h = seam
-    x_d, y_d, th_d, v_d, w_d, vd_dot, wd_dot = reference
-    e_d, e_l, e_th = tracking_error(x_h, y_h, th_h, x_d, y_d, th_d)
+    _, _, _, v_d, w_d, vd_dot, wd_dot = reference
+    e_d, e_l, e_th = error
     if gains.kind == LQR:
         de_d, de_l, de_th = error_rates(e_d, e_l, e_th, v_h, w_h, v_d, w_d)
         v_r, w_r, vr_dot, wr_dot = lqr_law(
@@ -369,7 +371,7 @@ def _law(reference, seam, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
         vr_dot, wr_dot, _ = kinematic_command_rate(
             gains, e_d, e_l, e_th, de_d, de_l, de_th, v_s, v_d, vd_dot, wd_dot
         )
-    return (e_d, e_l, e_th), (v_r, w_r, vr_dot, wr_dot), (x_h, y_h, th_h, v_h, w_h)
+    return (v_r, w_r, vr_dot, wr_dot), (x_h, y_h, th_h, v_h, w_h)
 
 
 @njit(cache=True, inline="always")
@@ -678,13 +680,7 @@ def run_stretch(inputs, draws, log, state, k0, resume):
     use_kf = est.velocity_filter == VEL_KF
     ukf = est.kind == UKF
     physics = plant.kind == PLANT_MUJOCO
-    actuated = (
-        actuator.dead_band > 0.0
-        or actuator.gain != 1.0
-        or actuator.delay_steps > 0
-        or actuator.time_constant > 0.0
-        or math.isfinite(actuator.wheel_speed_limit)
-    )
+    actuated = actuator_on(actuator)
     # Arrays are taken out of the records once: reading an array field of a record inside
     # the loop costs a reference-count round trip per access.
     wm, wc, kf_b, kf_q, kf_r = est.wm, est.wc, est.kf_b, est.kf_q, est.kf_r
@@ -875,8 +871,8 @@ def run_stretch(inputs, draws, log, state, k0, resume):
                 )
                 cmd = (v_r, w_r, vr_dot, wr_dot)
             else:
-                error, cmd, seam = _law(
-                    reference, seam, z[5], gains, sim.mode, v_axis, w_axis, gain, v_floor
+                cmd, seam = _law(
+                    reference, seam, error, z[5], gains, sim.mode, v_axis, w_axis, gain, v_floor
                 )
             held = (cmd[0], cmd[1], cmd[2], cmd[3], t)
             e_held = error[0]

@@ -166,6 +166,8 @@ def _cell(axis, x):
 def scheduled_gain(schedule, v_d, omega_d):
     """Gain at a reference twist: clamped bilinear interpolation of a :class:`GainSchedule`.
 
+    The same interpolation (:func:`_entry`) as the loop's :func:`lqr_law`.
+
     Parameters
     ----------
     schedule : GainSchedule
@@ -179,39 +181,14 @@ def scheduled_gain(schedule, v_d, omega_d):
     ndarray, shape (2, 3)
         Interpolated K (exact at the nodes).
     """
-    i0, i1, tv = _cell(schedule.v_axis, max(v_d, schedule.v_floor))
-    j0, j1, tw = _cell(schedule.w_axis, omega_d)
-    g = schedule.gain
-    return (1.0 - tv) * ((1.0 - tw) * g[i0, j0] + tw * g[i0, j1]) + tv * (
-        (1.0 - tw) * g[i1, j0] + tw * g[i1, j1]
-    )
-
-
-@njit(cache=True)
-def lqr_command(k, e_d, e_l, e_theta, v_d, omega_d):
-    """LQR velocity command on the error of (33), with the feed-forward of (45)/(46).
-
-    v_r = v_d cos e_θ - K₁·s,  ω_r = ω_d - K₂·s,  s = [e_D, e_L, sin e_θ]
-    (sin e_θ: continuous at the ±π wrap, equal to e_θ to first order).
-
-    Parameters
-    ----------
-    k : ndarray, shape (2, 3)
-        Gain K (:func:`lqr_gain` or :func:`scheduled_gain`).
-    e_d, e_l, e_theta : float
-        Body-frame error, m, m, rad.
-    v_d, omega_d : float
-        Reference twist, m/s, rad/s.
-
-    Returns
-    -------
-    tuple of float
-        (v_r, ω_r) in m/s, rad/s.
-    """
-    s = math.sin(e_theta)
-    v_r = v_d * math.cos(e_theta) - (k[0, 0] * e_d + k[0, 1] * e_l + k[0, 2] * s)
-    omega_r = omega_d - (k[1, 0] * e_d + k[1, 1] * e_l + k[1, 2] * s)
-    return v_r, omega_r
+    i0, i1, tv, sv = _cell_slope(schedule.v_axis, max(v_d, schedule.v_floor))
+    j0, j1, tw, sw = _cell_slope(schedule.w_axis, omega_d)
+    cell = (i0, i1, j0, j1, tv, tw, sv, sw, 0.0, 0.0)
+    k = np.empty((2, 3))
+    for row in range(2):
+        for col in range(3):
+            k[row, col] = _entry(schedule.gain, row, col, cell)[0]
+    return k
 
 
 @njit(cache=True)
