@@ -118,6 +118,9 @@ class ParamRange:
         Draw uniformly in log(value) (needs ``low > 0``).
     integer : bool
         Draw whole numbers (the bounds are whole numbers).
+    tied : tuple of str
+        Other keys that take the same value as ``key`` in every trial (``b1,d1=…``: one
+        draw sets both); ``key`` names the value in the study.
     """
 
     key: str
@@ -125,6 +128,12 @@ class ParamRange:
     high: float
     log: bool = False
     integer: bool = False
+    tied: tuple[str, ...] = ()
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """Every key this range sets: ``key``, then ``tied``."""
+        return (self.key, *self.tied)
 
     def text(self) -> str:
         """The range as ``parse_param`` reads it."""
@@ -134,7 +143,7 @@ class ParamRange:
             else (float_text(self.low), float_text(self.high))
         )
         flags = (":int" if self.integer else "") + (":log" if self.log else "")
-        return f"{self.key}={lo}:{hi}{flags}"
+        return f"{','.join(self.keys)}={lo}:{hi}{flags}"
 
     def suggest(self, trial) -> float | int:
         """The value an Optuna trial draws for this setting."""
@@ -147,27 +156,33 @@ def parse_param(text: str) -> ParamRange:
     """Read ``KEY=LO:HI`` with optional ``:log`` and ``:int`` flags.
 
     ``controller.c1=0.1:20:log`` draws C1 in [0.1, 20] uniformly in log scale;
-    ``controller.mpc.horizon=10:60:int`` draws whole numbers.  The key is checked
-    against the scenario by :func:`plan_tune`.
+    ``controller.mpc.horizon=10:60:int`` draws whole numbers; ``controller.lqr.q[1]=…``
+    one entry of a list; ``controller.b1,controller.d1=0.5:8:log`` one value for both
+    keys.  The keys are checked against the scenario by :func:`plan_tune`.
 
     Raises
     ------
     TuneError
-        No ``=``, a key that is not dotted, bounds that are not numbers, ``LO ≥ HI``,
-        ``:log`` with ``LO ≤ 0``, ``:int`` with fractional bounds, an unknown flag.
+        No ``=``, a key that is not dotted or is given twice, bounds that are not
+        numbers, ``LO ≥ HI``, ``:log`` with ``LO ≤ 0``, ``:int`` with fractional bounds,
+        an unknown flag.
     """
-    split = split_assignment(text)
-    if split is None:
+    names, sep, rest = text.partition("=")
+    splits = [split_assignment(f"{name}={rest}") for name in names.split(",")]
+    if not sep or any(split is None for split in splits):
         raise TuneError(
             f"malformed --param {text!r}: expected KEY=LO:HI[:log][:int] with a dotted "
-            "key, e.g. controller.c1=0.1:20:log"
+            "key (or KEY,KEY,…= for one value of several keys), e.g. "
+            "controller.c1=0.1:20:log"
         )
-    key, rest = split
+    keys = [split[0] for split in splits if split is not None]
+    if len(set(keys)) < len(keys):
+        raise TuneError(f"--param {text!r}: a key is named twice")
     try:
         low, high, log, integer = parse_range(rest)
     except ValueError as exc:
         raise TuneError(f"--param {text!r}: {exc}") from None
-    return ParamRange(key, low, high, log, integer)
+    return ParamRange(keys[0], low, high, log, integer, tuple(keys[1:]))
 
 
 @dataclass(frozen=True)
@@ -273,6 +288,10 @@ class TuneSpec:
     study_name : str
         ``<scenario name>-<digest>``: the digest covers everything but ``trials``, so a
         larger budget continues the same study and any other change starts a new one.
+    cells : tuple of Scenario
+        The scenarios each trial runs on the tuning seeds: ``(scenario,)``, or the cells
+        of a benchmark (:mod:`neurotrack.experiments.tuned`), whose runs pool, cell after
+        cell, into one statistic.
     """
 
     scenario: Scenario
@@ -287,6 +306,7 @@ class TuneSpec:
     tuning_seeds: np.ndarray
     heldout_seeds: np.ndarray
     study_name: str
+    cells: tuple[Scenario, ...] = ()
 
     def manifest(self) -> dict[str, Any]:
         """The request as JSON-ready data (the scenario by name)."""
@@ -303,6 +323,7 @@ class TuneSpec:
             "sampler_seed": self.sampler_seed,
             "tuning_seeds": [int(self.tuning_seeds[0]), int(self.tuning_seeds[-1])],
             "heldout_seeds": [int(self.heldout_seeds[0]), int(self.heldout_seeds[-1])],
+            "cells": len(self.cells),
         }
 
     @property
@@ -319,7 +340,7 @@ def _check_key(scenario: Scenario, p: ParamRange) -> None:
     for value in (p.low, p.high):
         v: float | int = int(value) if p.integer else float(value)
         try:
-            with_overrides(scenario, {p.key: v}, f"--param {p.text()}")
+            with_overrides(scenario, dict.fromkeys(p.keys, v), f"--param {p.text()}")
         except ScenarioError as exc:
             raise TuneError(str(exc)) from None
 
@@ -335,6 +356,8 @@ def plan_tune(
     sampler: str | None = None,
     sampler_seed: int = 0,
     heldout: int = 64,
+    cells: Sequence[Scenario] | None = None,
+    seed_base: int | None = None,
 ) -> TuneSpec:
     """Check a tuning request and fix its seeds and study name.
 
@@ -357,6 +380,11 @@ def plan_tune(
         ≥ 0.
     heldout : int
         Held-out seeds, ≥ 2 (an interval needs two).
+    cells : sequence of Scenario, optional
+        Run every trial on each of these (default: ``scenario`` alone); each must take
+        every range.
+    seed_base : int, optional
+        First tuning seed (default ``scenario.sim.seed``); ≥ 0.
 
     Raises
     ------
@@ -369,12 +397,16 @@ def plan_tune(
     ranges = tuple(parse_param(p) if isinstance(p, str) else p for p in params)
     if not ranges:
         raise TuneError("nothing to tune: give --param KEY=LO:HI (or params in [tune])")
-    keys = [p.key for p in ranges]
+    keys = [k for p in ranges for k in p.keys]
     twice = sorted({k for k in keys if keys.count(k) > 1})
     if twice:
         raise TuneError(f"--param given twice for: {', '.join(twice)}")
+    runs_on = (scenario,) if cells is None else tuple(cells)
+    if not runs_on:
+        raise TuneError("no scenario to run the trials on")
     for p in ranges:
-        _check_key(scenario, p)
+        for cell in runs_on:
+            _check_key(cell, p)
     objectives = tuple(objectives)
     if not objectives:
         raise TuneError("no objective: give --objective METRIC, e.g. position_rmse")
@@ -409,7 +441,9 @@ def plan_tune(
             f"the {chosen} sampler needs the package {needs[0]!r}; install it with "
             f"pip install {needs[1]}, or choose another --sampler"
         )
-    base = int(scenario.sim.seed)
+    base = int(scenario.sim.seed) if seed_base is None else int(seed_base)
+    if base < 0:
+        raise TuneError(f"the first tuning seed must be ≥ 0 (got {base})")
     tuning_seeds = base + np.arange(int(runs_per_trial), dtype=np.int64)
     heldout_seeds = base + HELDOUT_OFFSET + np.arange(int(heldout), dtype=np.int64)
     identity = {
@@ -422,6 +456,11 @@ def plan_tune(
         "sampler": chosen,
         "sampler_seed": int(sampler_seed),
     }
+    # Only what a plain tune does not set joins the identity: its study names stay.
+    if seed_base is not None:
+        identity["seed_base"] = base
+    if cells is not None:
+        identity["cells"] = [c.model_dump(mode="json") for c in runs_on]
     digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:12]
     return TuneSpec(
         scenario=scenario,
@@ -436,15 +475,28 @@ def plan_tune(
         tuning_seeds=tuning_seeds,
         heldout_seeds=heldout_seeds,
         study_name=f"{scenario.name}-{digest}",
+        cells=runs_on,
     )
 
 
-def tuned_scenario(spec: TuneSpec, values: Mapping[str, object], seed: int | None = None):
-    """The scenario with a trial's values (and, given, ``sim.seed = seed``)."""
-    overrides = dict(values)
+def assignments(spec: TuneSpec, values: Mapping[str, object]) -> dict[str, object]:
+    """A trial's values (by range key, as the study holds them) as scenario overrides:
+    each value set at its key and at the keys tied to it."""
+    out = dict(values)
+    for p in spec.params:
+        if p.key in values:
+            out.update(dict.fromkeys(p.tied, values[p.key]))
+    return out
+
+
+def tuned_scenario(
+    spec: TuneSpec, values: Mapping[str, object], seed: int | None = None, base=None
+):
+    """The scenario (or ``base``) with a trial's values (and, given, ``sim.seed = seed``)."""
+    overrides = assignments(spec, values)
     if seed is not None:
         overrides["sim.seed"] = int(seed)
-    return with_overrides(spec.scenario, overrides, "tuned values")
+    return with_overrides(spec.scenario if base is None else base, overrides, "tuned values")
 
 
 def trial_seed(sampler_seed: int, number: int) -> int:
@@ -490,19 +542,23 @@ def constraint_statistic(values: np.ndarray, spec: TuneSpec, c: Constraint) -> f
 def evaluate(
     spec: TuneSpec, values: Mapping[str, object], seeds: np.ndarray
 ) -> tuple[np.ndarray, int]:
-    """Each seed's metrics for a parameter set, and how many runs diverged.
+    """Each run's metrics for a parameter set, and how many runs diverged.
 
     Returns
     -------
-    metrics : ndarray, shape (len(seeds), len(spec.metrics))
-        NaN rows for diverged runs.
+    metrics : ndarray, shape (len(spec.cells) * len(seeds), len(spec.metrics))
+        Cell after cell, seeds in order within a cell; NaN rows for diverged runs.
     diverged : int
     """
-    batch = simulate_batch(tuned_scenario(spec, values), seeds=seeds)
     columns = [METRIC_INDEX[m] for m in spec.metrics]
-    out = batch.metrics[:, columns].copy()
-    out[batch.diverged] = np.nan
-    return out, int(batch.diverged.sum())
+    parts, diverged = [], 0
+    for cell in spec.cells:
+        batch = simulate_batch(tuned_scenario(spec, values, base=cell), seeds=seeds)
+        out = batch.metrics[:, columns].copy()
+        out[batch.diverged] = np.nan
+        parts.append(out)
+        diverged += int(batch.diverged.sum())
+    return np.concatenate(parts), diverged
 
 
 def _objective(spec: TuneSpec) -> Callable[[Any], tuple[float, ...]]:
@@ -520,7 +576,8 @@ def _objective(spec: TuneSpec) -> Callable[[Any], tuple[float, ...]]:
         trial.set_user_attr("diverged", diverged)
         trial.set_user_attr("statistics", {m: float_text(v) for m, v in stats.items()})
         if diverged:
-            raise _TrialFailed(f"{diverged} of {spec.runs_per_trial} runs diverged")
+            runs = spec.runs_per_trial * len(spec.cells)
+            raise _TrialFailed(f"{diverged} of {runs} runs diverged")
         bad = [m for m, v in stats.items() if not math.isfinite(v)]
         if bad:
             raise _TrialFailed(f"no finite value of {', '.join(bad)}")

@@ -3,11 +3,16 @@
 The command line's ``--set section.key=VALUE`` (:func:`parse_set`) and the ``overrides``
 mapping of ``load_scenario`` and :func:`with_overrides` both land here. Overrides change
 the raw tables before validation, so a bad value gets the same message as in a file.
+
+The last part of a key may index a list: ``controller.lqr.q[1]=3.0`` sets the second
+entry of ``q`` and keeps the others (the list as the tables hold it, or its default), so
+a tuner can draw one weight of a diagonal at a time.
 """
 
 from __future__ import annotations
 
 import copy
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -18,6 +23,8 @@ from neurotrack.scenario.fields import _submodels, _tag
 from neurotrack.scenario.schema import CircleReference, Scenario
 from neurotrack.scenario.toml import parse_value
 from neurotrack.scenario.validation import validate_scenario
+
+_INDEXED = re.compile(r"^(\w+)\[(\d+)\]$")
 
 
 def split_assignment(item: str) -> tuple[str, str] | None:
@@ -142,5 +149,43 @@ def _apply_overrides(
                     f"{source}: cannot set {key!r}: {prefix} is {_fmt(child)}, not a table"
                 )
             node = child
-        node[parts[-1]] = value
+        _set_entry(node, parts, value, key, source)
     return data
+
+
+def _list_default(parts: list[str], key: str, source: str) -> object:
+    """The schema's default of the list a key ``section.….name[i]`` indexes."""
+    models: list[type[BaseModel]] = [Scenario]
+    for part in parts[:-1]:
+        models = [
+            sub
+            for m in models
+            if part in m.model_fields
+            for sub in _submodels(m.model_fields[part].annotation)
+        ]
+    name = parts[-1].partition("[")[0]
+    fields = [m.model_fields[name] for m in models if name in m.model_fields]
+    if not fields:
+        section = ".".join(parts[:-1])
+        raise ScenarioError(f"{source}: cannot set {key!r}: {section} has no key {name!r}")
+    return fields[0].get_default(call_default_factory=True)
+
+
+def _set_entry(
+    node: dict[str, Any], parts: list[str], value: object, key: str, source: str
+) -> None:
+    """``node[name] = value``, or one entry of a list for a last part ``name[i]``."""
+    indexed = _INDEXED.match(parts[-1])
+    if indexed is None:
+        node[parts[-1]] = value
+        return
+    name, index = indexed.group(1), int(indexed.group(2))
+    entries = node[name] if name in node else _list_default(parts, key, source)
+    if not isinstance(entries, list):
+        raise ScenarioError(f"{source}: cannot set {key!r}: {name} is {_fmt(entries)}, not a list")
+    if index >= len(entries):
+        raise ScenarioError(
+            f"{source}: cannot set {key!r}: {name} has {len(entries)} entries "
+            f"(indices 0 to {len(entries) - 1})"
+        )
+    node[name] = [*entries[:index], value, *entries[index + 1 :]]
