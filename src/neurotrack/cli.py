@@ -739,6 +739,49 @@ def benchmark(
         bool, typer.Option("--no-figures", "--no-plots", help="Do not draw the figures.")
     ] = False,
     quiet: Quiet = False,
+    tune_budget: Annotated[
+        int | None,
+        typer.Option(
+            "--tune-budget",
+            metavar="N",
+            min=1,
+            help="First tune every controller with the same budget: N trials each, the "
+            "same sampler, seed and tuning seeds, each on its own gains (pip install "
+            "'neurotrack\\[tune]'); then benchmark the tuned controllers on the seeds, "
+            "which tuning never used. The studies are kept in OUT/tuning: a rerun resumes.",
+        ),
+    ] = None,
+    tune_runs: Annotated[
+        int,
+        typer.Option(
+            "--tune-runs",
+            metavar="K",
+            min=1,
+            help="Tuning seeds per trial, each run in every cell "
+            "(seed_base + 2000000 + 0 … K − 1).",
+        ),
+    ] = 8,
+    tune_objective: Annotated[
+        str,
+        typer.Option("--tune-objective", metavar="METRIC", help="The metric tuning minimises."),
+    ] = "position_rmse",
+    tune_statistic: Annotated[
+        str,
+        typer.Option(
+            "--tune-statistic", help="Of the metric over cells × tuning seeds: mean or cvar90."
+        ),
+    ] = "mean",
+    tune_seed: Annotated[
+        int, typer.Option("--tune-seed", min=0, help="Seed of the sampler, the same for all.")
+    ] = 0,
+    tune_storage: Annotated[
+        str | None,
+        typer.Option(
+            "--tune-storage",
+            metavar="URL",
+            help="Optuna storage of the studies (default: sqlite:///OUT/tuning/study.db).",
+        ),
+    ] = None,
 ) -> None:
     """Run every controller of a suite in every cell over the same seeds; write
     benchmark.csv, leaderboard.csv, leaderboard.md, benchmark.json, figures/.
@@ -746,7 +789,8 @@ def benchmark(
     A cell is a trajectory preset under a variant (nominal, noisy, faults, actuated);
     every controller runs the same seeds (common random numbers), and the leaderboard
     gives each key metric's mean with its 95 % t interval and the paired difference to
-    the baseline with its 95 % paired t interval.
+    the baseline with its 95 % paired t interval. With --tune-budget every controller is
+    tuned first, with the same budget, and tuning/ holds the studies and tuned values.
     """
     from neurotrack.experiments.benchmark import (
         PRIMARY_METRIC,
@@ -774,6 +818,11 @@ def benchmark(
             err=True,
         )
     out_dir = out if out is not None else Path("out") / f"{plan.suite.name}-benchmark"
+    if tune_budget is not None:
+        from neurotrack.experiments.tuned import TuningBudget
+
+        budget = TuningBudget(tune_budget, tune_runs, tune_objective, tune_statistic, tune_seed)
+        plan = _tune_benchmark(plan, budget, out_dir, tune_storage, quiet, no_figures)
     try:
         with _interruptible(), _progress(not quiet) as progress, _exit_codes(out_dir):
             task = progress.add_task(
@@ -792,11 +841,18 @@ def benchmark(
             progress.update(
                 task, description="writing results" + ("" if no_figures else " and figures")
             )
-            write_benchmark(result, out_dir, figures=not no_figures)
+            write_benchmark(
+                result, out_dir, figures=not no_figures, in_place=tune_budget is not None
+            )
             progress.advance(task)
     except (_Interrupted, KeyboardInterrupt) as exc:
         code = 143 if isinstance(exc, _Interrupted) else 130
-        raise _fail(f"interrupted; nothing was written to {out_dir}", code) from None
+        kept = (
+            f"the tuning is kept in {out_dir / 'tuning'}; the same command skips it"
+            if tune_budget is not None
+            else f"nothing was written to {out_dir}"
+        )
+        raise _fail(f"interrupted; {kept}", code) from None
 
     if not quiet:
         n = int(plan.seeds.size)
@@ -827,6 +883,59 @@ def benchmark(
             f"run times: {times}; total {result.total_seconds:.1f} s ({result.where})", err=True
         )
         typer.echo(f"results written to {out_dir}", err=True)
+
+
+def _tune_benchmark(plan, budget, out_dir: Path, storage: str | None, quiet: bool, no_figures):
+    """Tune every controller of a benchmark plan (``benchmark --tune-budget``): the plan
+    with the tuned scenarios, after ``OUT/tuning`` is written."""
+    from neurotrack.experiments.tune import require_optuna
+    from neurotrack.experiments.tuned import describe, plan_tuning, tune_controllers, tuned_plan
+    from neurotrack.io.tuned import default_storage, prepare_tuned_dir, write_tuning
+
+    with _exit_codes(), _warnings_to_stderr():
+        specs = plan_tuning(plan, budget)
+    with _exit_codes(out_dir):
+        require_optuna()  # before anything is written
+        prepare_tuned_dir(specs, out_dir)
+    url = storage or default_storage(out_dir)
+    where = "the --tune-storage database" if storage else str(out_dir / "tuning" / "study.db")
+    total = len(specs) * budget.trials
+    try:
+        with (
+            _interruptible(),
+            _progress(not quiet) as progress,
+            _exit_codes(out_dir),
+            _warnings_to_stderr(),
+        ):
+            task = progress.add_task(describe(budget, len(plan.cells), len(specs)), total=total)
+            done = [0]
+
+            def on_start(label: str) -> None:
+                progress.update(task, description=f"tuning {label}")
+
+            def on_trial(study, trial) -> None:
+                done[0] += 1
+                progress.update(task, completed=min(done[0], total))
+
+            tuned = tune_controllers(specs, url, on_start=on_start, on_trial=on_trial)
+            result = tuned_plan(plan, budget, tuned)
+            write_tuning(result.tuning, tuned, out_dir, figures=not no_figures)
+    except (_Interrupted, KeyboardInterrupt) as exc:
+        code = 143 if isinstance(exc, _Interrupted) else 130
+        raise _fail(
+            f"interrupted while tuning; the finished trials are kept in {where}; run the "
+            "same command again to resume",
+            code,
+        ) from None
+    if not quiet:
+        for label, t in tuned.items():
+            values = ", ".join(f"{k} = {_format_value(v)}" for k, v in t.values.items())
+            typer.echo(
+                f"tuned {label}: trial {t.number}, {budget.statistic} {budget.objective} "
+                f"{t.value:.4g} on the tuning seeds: {values}",
+                err=True,
+            )
+    return result
 
 
 def _merge_params(table: Sequence[str], given: Sequence[str]) -> list[str]:

@@ -12,6 +12,10 @@ One job per module, imports pointing down this list::
     sweep       a grid of settings (parse_grid, plan_sweep, run_sweep, SweepResult)
     benchmark   controllers × a suite's cells × common seeds, paired statistics
                 (load_suite, plan_benchmark, run_benchmark, BenchmarkResult)
+    tune        Optuna studies of a scenario's settings over common seeds, held-out
+                validation (plan_tune, run_study, validate, TuneResult)
+    tuned       every controller of a benchmark tuned with the same budget first
+                (plan_tuning, tune_controllers, tuned_plan)
 
 Run i of a batch equals ``simulate`` with ``sim.seed = seeds[i]`` bit for bit whatever
 the batch around it, so every result and table is the same, byte for byte, for any

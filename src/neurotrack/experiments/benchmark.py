@@ -38,7 +38,7 @@ import os
 import time
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
@@ -96,6 +96,7 @@ SUITE_KEYS = (
     "seeds",
     "seed_base",
     "overrides",
+    "tune_params",
 )
 """The keys a suite file may hold."""
 
@@ -125,6 +126,10 @@ LEADERBOARD_COLUMNS = (
 
 class BenchmarkError(SweepError):
     """A benchmark request that cannot be carried out as asked (exit 2)."""
+
+
+def _empty() -> Mapping[str, Any]:
+    return MappingProxyType({})
 
 
 # ---------------------------------------------------------------------------------------
@@ -337,6 +342,9 @@ class Suite:
         Default number of seeds per cell and first seed.
     overrides : Mapping[str, object]
         Dotted-key overrides applied to every cell after its variant.
+    tune_params : Mapping[str, tuple of str]
+        Controller label -> the ranges ``--tune-budget`` tunes it on, replacing its
+        kind's natural parameters (:data:`neurotrack.experiments.tuned.NATURAL_PARAMS`).
     """
 
     name: str
@@ -349,6 +357,7 @@ class Suite:
     seeds: int
     seed_base: int
     overrides: Mapping[str, object]
+    tune_params: Mapping[str, tuple[str, ...]] = field(default_factory=_empty)
 
 
 def _presets_dir(kind: str):
@@ -527,6 +536,7 @@ def parse_suite(data: Mapping[str, Any], name: str, source: str, base: Path | No
     overrides = data.get("overrides", {})
     if not isinstance(overrides, dict):
         raise BenchmarkError(f"{source}: overrides must be a table of dotted keys")
+    tune_params = _tune_params(data.get("tune_params", {}), controllers, source)
     description = data.get("description", "")
     return Suite(
         name=name,
@@ -539,7 +549,35 @@ def parse_suite(data: Mapping[str, Any], name: str, source: str, base: Path | No
         seeds=numbers["seeds"],
         seed_base=numbers["seed_base"],
         overrides=MappingProxyType(flatten(overrides)),
+        tune_params=MappingProxyType(tune_params),
     )
+
+
+def _tune_params(
+    value: object, controllers: Mapping[str, object], source: str
+) -> dict[str, tuple[str, ...]]:
+    """Label -> its tuning ranges, from ``tune_params = {label = ["KEY=LO:HI", …]}`` (the
+    ranges themselves are read when a tuned benchmark is planned)."""
+    if not isinstance(value, dict):
+        raise BenchmarkError(f'{source}: tune_params must be a table: label = ["KEY=LO:HI", ...]')
+    out = {}
+    for label, ranges in value.items():
+        if label not in controllers:
+            raise BenchmarkError(
+                f"{source}: tune_params.{label}: not one of its controllers: "
+                f"{', '.join(controllers)}"
+            )
+        if (
+            not isinstance(ranges, list)
+            or not ranges
+            or not all(isinstance(r, str) for r in ranges)
+        ):
+            raise BenchmarkError(
+                f"{source}: tune_params.{label} must be a non-empty list of "
+                '"KEY=LO:HI[:log][:int]" strings'
+            )
+        out[label] = tuple(ranges)
+    return out
 
 
 def load_suite(name_or_path: str | os.PathLike = DEFAULT_SUITE) -> Suite:
@@ -621,6 +659,9 @@ class BenchmarkPlan:
         The :data:`KEY_METRICS` this version computes.
     missing_metrics : tuple of str
         Those it does not (left out of the leaderboard).
+    tuning : Mapping[str, Any]
+        Empty, or the record of the tuning that set the controllers' gains
+        (:func:`neurotrack.experiments.tuned.tuned_plan`).
     """
 
     suite: Suite
@@ -632,6 +673,7 @@ class BenchmarkPlan:
     skipped: Mapping[str, str]
     key_metrics: tuple[str, ...]
     missing_metrics: tuple[str, ...]
+    tuning: Mapping[str, Any] = field(default_factory=_empty)
 
     @property
     def cell_names(self) -> list[str]:
@@ -693,6 +735,7 @@ class BenchmarkPlan:
                 }
                 for c in self.cells
             },
+            **({"tuning": dict(self.tuning)} if self.tuning else {}),
         }
 
 
@@ -836,6 +879,36 @@ def _with_interval(s: Interval) -> str:
     return f"{_short(s.mean)} [{_short(s.low)}, {_short(s.high)}]"
 
 
+def _tuning_lines(tuning: Mapping[str, Any]) -> list[str]:
+    """The leaderboard's section on how the controllers were tuned; none if they were not."""
+    if not tuning:
+        return []
+    seeds = tuning["tuning_seeds"]
+    lines = [
+        "",
+        "## Tuning",
+        "",
+        f"Every controller was tuned first with the same budget: {tuning['trials']} trials "
+        f"of the {tuning['sampler']} sampler (seed {tuning['sampler_seed']}), each running "
+        f"the tuning seeds {seeds[0]} to {seeds[1]} in every cell, minimising the "
+        f"{tuning['statistic']} {tuning['objective']} over all those runs; the tuning seeds "
+        "are not among the seeds above, so these tables are a held-out evaluation. Each "
+        "controller was tuned on its own gains only; the torque law, the actuator and the "
+        "bounds are the same for all.",
+        "",
+        f"| controller | best trial | {tuning['objective']} ({tuning['statistic']}, tuning) "
+        "| tuned values |",
+        "|---|---:|---:|---|",
+    ]
+    for label, entry in tuning["controllers"].items():
+        values = ", ".join(f"{k} = {_short(float(v))}" for k, v in entry["values"].items())
+        lines.append(
+            f"| {label} | {entry['best_trial']} | {_short(float(entry['objective_value']))} "
+            f"| {values} |"
+        )
+    return lines
+
+
 @dataclass(frozen=True, eq=False)
 class BenchmarkResult:
     """Every run of a benchmark.
@@ -944,6 +1017,7 @@ class BenchmarkResult:
                 "pure_pursuit's velocity_jump is that of its command filter's output: the "
                 "filter (a lag τ_f) is part of the controller and smooths its start-up jump.",
             ]
+        lines += _tuning_lines(plan.tuning)
         ranks = self.ranks()
         mean_rank = ranks.mean(axis=1)
         lines += [

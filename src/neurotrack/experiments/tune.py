@@ -358,6 +358,7 @@ def plan_tune(
     heldout: int = 64,
     cells: Sequence[Scenario] | None = None,
     seed_base: int | None = None,
+    name: str | None = None,
 ) -> TuneSpec:
     """Check a tuning request and fix its seeds and study name.
 
@@ -385,6 +386,8 @@ def plan_tune(
         every range.
     seed_base : int, optional
         First tuning seed (default ``scenario.sim.seed``); ≥ 0.
+    name : str, optional
+        The study name's stem (default the scenario's name).
 
     Raises
     ------
@@ -410,21 +413,21 @@ def plan_tune(
     objectives = tuple(objectives)
     if not objectives:
         raise TuneError("no objective: give --objective METRIC, e.g. position_rmse")
-    for name in objectives:
-        _check_metric(name, "objective")
+    for metric in objectives:
+        _check_metric(metric, "objective")
     if len(set(objectives)) < len(objectives):
         raise TuneError(f"an objective is given twice: {', '.join(objectives)}")
     bounds = tuple(parse_constraint(c) if isinstance(c, str) else c for c in constraints)
     if statistic not in STATISTICS:
         raise TuneError(f"unknown statistic {statistic!r}; choose from: {', '.join(STATISTICS)}")
-    for name, value, least in (
+    for what, value, least in (
         ("trials", trials, 1),
         ("runs per trial", runs_per_trial, 1),
         ("held-out seeds", heldout, 2),
         ("sampler seed", sampler_seed, 0),
     ):
         if int(value) != value or value < least:
-            raise TuneError(f"{name} must be a whole number ≥ {least} (got {value})")
+            raise TuneError(f"{what} must be a whole number ≥ {least} (got {value})")
     if runs_per_trial > HELDOUT_OFFSET:
         raise TuneError(f"runs per trial must be ≤ {HELDOUT_OFFSET} (got {runs_per_trial})")
     chosen = sampler or ("nsga2" if len(objectives) > 1 else "tpe")
@@ -474,7 +477,7 @@ def plan_tune(
         sampler_seed=int(sampler_seed),
         tuning_seeds=tuning_seeds,
         heldout_seeds=heldout_seeds,
-        study_name=f"{scenario.name}-{digest}",
+        study_name=f"{scenario.name if name is None else name}-{digest}",
         cells=runs_on,
     )
 

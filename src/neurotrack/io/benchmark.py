@@ -24,7 +24,7 @@ import json
 import os
 from pathlib import Path
 
-from neurotrack.atomic import atomic_directory, json_value
+from neurotrack.atomic import atomic_directory, json_value, write_atomic
 from neurotrack.experiments.benchmark import BenchmarkResult
 from neurotrack.plots.benchmark import save_benchmark_figures
 
@@ -41,10 +41,21 @@ def _json_ready(x: object) -> object:
     return json_value(x)
 
 
+def _texts(result: BenchmarkResult) -> dict[str, str]:
+    """File name -> text of :data:`FILES`."""
+    summary = json.dumps(_json_ready(result.summary()), indent=2, allow_nan=False) + "\n"
+    return {
+        "benchmark.csv": result.runs_csv(),
+        "leaderboard.csv": result.leaderboard_csv(),
+        "leaderboard.md": result.leaderboard_md(),
+        "benchmark.json": summary,
+    }
+
+
 def write_benchmark(
-    result: BenchmarkResult, out_dir: str | os.PathLike, figures: bool = True
+    result: BenchmarkResult, out_dir: str | os.PathLike, figures: bool = True, in_place=False
 ) -> Path:
-    """Write a benchmark's files (see the module docstring) into ``out_dir`` at once.
+    """Write a benchmark's files (see the module docstring) into ``out_dir``.
 
     Parameters
     ----------
@@ -53,18 +64,26 @@ def write_benchmark(
         Replaced as a whole; nothing is left half-written on a failure.
     figures : bool
         Draw ``figures/`` too.
+    in_place : bool
+        Keep ``out_dir`` and what else it holds (a tuned benchmark's ``tuning/``): each
+        file is replaced atomically, ``figures/`` as a whole.
 
     Returns
     -------
     Path
         ``out_dir``.
     """
-    summary = json.dumps(_json_ready(result.summary()), indent=2, allow_nan=False) + "\n"
+    if in_place:
+        out = Path(out_dir)
+        for name, text in _texts(result).items():
+            write_atomic(out / name, text)
+        if figures:
+            with atomic_directory(out / "figures") as tmp:
+                save_benchmark_figures(result, tmp)
+        return out
     with atomic_directory(out_dir) as tmp:
-        (tmp / "benchmark.csv").write_text(result.runs_csv(), encoding="utf-8")
-        (tmp / "leaderboard.csv").write_text(result.leaderboard_csv(), encoding="utf-8")
-        (tmp / "leaderboard.md").write_text(result.leaderboard_md(), encoding="utf-8")
-        (tmp / "benchmark.json").write_text(summary, encoding="utf-8")
+        for name, text in _texts(result).items():
+            (tmp / name).write_text(text, encoding="utf-8")
         if figures:
             save_benchmark_figures(result, tmp / "figures")
     return Path(out_dir)

@@ -28,6 +28,7 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -259,6 +260,47 @@ def figure_history(study) -> Figure:
         f"Optimisation history ({goal}), {_trials_summary(trials)}  {_study_tag(study)}",
         fontsize="medium",
     )
+    return fig
+
+
+def figure_histories(studies: Mapping[str, Any]) -> Figure:
+    """The best value so far of several one-objective studies against the trial number,
+    one line per study (a tuned benchmark's controllers, each with the same budget).
+
+    Artists, in the order of ``studies``: one ``steps-post`` line per study with a
+    complete trial, labelled with its key; a study without one is named in a note.
+
+    Parameters
+    ----------
+    studies : mapping of str to optuna.study.Study
+        Label -> a study of one objective (the same objective for all: the first study's
+        names the y axis).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, axes = _figure()
+    ax = axes[0]
+    empty = []
+    name = ""
+    for label, study in studies.items():
+        name = name or objective_names(study)[0]
+        complete = [t for t in study.get_trials(deepcopy=False) if _state(t) == _COMPLETE]
+        if not complete:
+            empty.append(label)
+            continue
+        xs = np.array([t.number for t in complete], dtype=float)
+        best = best_so_far([t.values[0] for t in complete], _maximise(study.directions[0]))
+        ax.plot(xs, best, drawstyle="steps-post", lw=1.5, label=label)
+    if empty:
+        _note(ax, f"no completed trial: {', '.join(empty)}")
+    ax.set_ylabel(f"best so far: {objective_label(name)}" if name else "", fontsize="small")
+    ax.set_xlabel("trial number")
+    if ax.get_lines():
+        ax.legend(loc="best", fontsize="x-small")
+    ax.tick_params(labelsize="small")
+    fig.suptitle("Tuning of each controller, the same budget", fontsize="medium")
     return fig
 
 

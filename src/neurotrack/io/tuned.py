@@ -1,0 +1,122 @@
+"""The directory of a tuned benchmark (``neurotrack benchmark --tune-budget N``).
+
+::
+
+    OUT/tuning/tuning.json      the manifest: marks the directory and names each
+                                controller's study
+    OUT/tuning/study.db         every controller's Optuna study (SQLite), written in place
+                                as the trials finish: what a rerun resumes from
+    OUT/tuning/tuned.json       per controller its ranges, best trial, tuned values and
+                                their objective; the budget and the tuning seeds
+    OUT/tuning/<label>.csv      one row per trial of that controller (as tune's trials.csv)
+    OUT/tuning/history.png      each controller's objective over its trials
+    OUT/benchmark.csv …         the benchmark of the tuned controllers on the benchmark's
+                                seeds, as :mod:`neurotrack.io.benchmark` writes it
+
+:func:`prepare_tuned_dir` makes the directory and its manifest before the studies and
+refuses a path that is not new, empty, or a tuned benchmark of the same request;
+:func:`write_tuning` writes the tuning's tables once the studies are done, each file
+atomically; the benchmark's files follow with
+:func:`neurotrack.io.benchmark.write_benchmark` (``in_place=True``, which keeps
+``tuning/``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+from neurotrack.atomic import write_atomic
+from neurotrack.experiments.tune import TuneSpec
+from neurotrack.experiments.tuned import TunedController, TuningError
+from neurotrack.io.benchmark import _json_ready
+from neurotrack.plots.style import save_figure
+from neurotrack.plots.tune import figure_histories
+
+FOLDER = "tuning"
+MANIFEST = "tuning.json"
+STUDY_FILE = "study.db"
+KIND = "neurotrack tuned benchmark"
+
+
+def default_storage(out_dir: str | os.PathLike) -> str:
+    """The SQLite URL of ``OUT/tuning/study.db`` (absolute)."""
+    return f"sqlite:///{(Path(out_dir) / FOLDER / STUDY_FILE).resolve()}"
+
+
+def prepare_tuned_dir(specs: Mapping[str, TuneSpec], out_dir: str | os.PathLike) -> Path:
+    """Make ``out_dir`` a tuned benchmark directory for these studies, or check that it
+    is one.
+
+    Raises
+    ------
+    TuningError
+        ``out_dir`` exists and is not a directory, or is not empty and has no manifest,
+        or its manifest names other studies.
+    """
+    out = Path(out_dir)
+    manifest = out / FOLDER / MANIFEST
+    studies = {label: spec.study_name for label, spec in specs.items()}
+    if out.exists():
+        if not out.is_dir():
+            raise TuningError(f"--out {out}: exists and is not a directory")
+        if manifest.is_file():
+            try:
+                held = json.loads(manifest.read_text(encoding="utf-8")).get("studies")
+            except (ValueError, AttributeError):
+                held = None
+            if held != studies:
+                raise TuningError(
+                    f"--out {out}: holds a tuned benchmark of another request (suite, "
+                    "controllers, ranges, objective, tuning seeds or sampler seed); use "
+                    "another --out"
+                )
+            return out
+        if any(out.iterdir()):
+            raise TuningError(
+                f"--out {out}: exists and is not a tuned benchmark directory (no "
+                f"{FOLDER}/{MANIFEST}); use a new or empty directory"
+            )
+    (out / FOLDER).mkdir(parents=True, exist_ok=True)
+    write_atomic(manifest, json.dumps({"kind": KIND, "studies": studies}, indent=2) + "\n")
+    return out
+
+
+def write_tuning(
+    record: Mapping[str, object],
+    tuned: Mapping[str, TunedController],
+    out_dir: str | os.PathLike,
+    figures: bool = True,
+) -> Path:
+    """Write ``tuned.json``, each controller's trials and ``history.png`` into
+    ``OUT/tuning``.
+
+    Parameters
+    ----------
+    record : mapping
+        ``plan.tuning`` of :func:`neurotrack.experiments.tuned.tuned_plan`.
+    tuned : mapping of str to TunedController
+    out_dir : path
+    figures : bool
+        Draw ``history.png`` too.
+
+    Returns
+    -------
+    Path
+        ``OUT/tuning``.
+    """
+    folder = Path(out_dir) / FOLDER
+    folder.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_json_ready(dict(record)), indent=2, allow_nan=False) + "\n"
+    write_atomic(folder / "tuned.json", text)
+    for label, t in tuned.items():
+        write_atomic(folder / f"{label}.csv", t.result.trials_csv())
+    if figures:
+        fig = figure_histories({label: t.result.study for label, t in tuned.items()})
+        try:
+            save_figure(fig, folder / "history.png")
+        finally:
+            fig.clear()
+    return folder
