@@ -390,3 +390,18 @@ def test_save_tune_figures_writes_what_applies(tmp_path, single, pareto, before_
     )
     assert [p.name for p in two] == [f"{stem}.png" for stem in tune.TUNE_FIGURES]
     assert sorted(p.name for p in (tmp_path / "two").iterdir()) == sorted(p.name for p in two)
+
+
+def test_histories_draw_each_studys_running_best_in_order(single):
+    shifted = _study(lambda t: _objective(t) + 1.0, names=["position_rmse"])
+    empty = optuna.create_study(storage=optuna.storages.InMemoryStorage())
+    fig = tune.figure_histories({"a": single, "b": shifted, "none": empty})
+    ax = fig.axes[0]
+    assert [ln.get_label() for ln in ax.get_lines()] == ["a", "b"]
+    for study, label in ((single, "a"), (shifted, "b")):
+        complete = _complete(study)
+        x, y = _xy(_line(ax, label))
+        np.testing.assert_array_equal(x, [t.number for t in complete])
+        np.testing.assert_array_equal(y, np.minimum.accumulate([t.value for t in complete]))
+    assert ax.get_yscale() == "log"
+    assert any("no completed trial: none" in t.get_text() for t in ax.texts)

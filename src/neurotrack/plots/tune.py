@@ -268,7 +268,8 @@ def figure_histories(studies: Mapping[str, Any]) -> Figure:
     one line per study (a tuned benchmark's controllers, each with the same budget).
 
     Artists, in the order of ``studies``: one ``steps-post`` line per study with a
-    complete trial, labelled with its key; a study without one is named in a note.
+    complete trial, labelled with its key; a study without one is named in a note.  The
+    y axis is logarithmic when every value is positive.
 
     Parameters
     ----------
@@ -284,6 +285,7 @@ def figure_histories(studies: Mapping[str, Any]) -> Figure:
     ax = axes[0]
     empty = []
     name = ""
+    lowest = np.inf
     for label, study in studies.items():
         name = name or objective_names(study)[0]
         complete = [t for t in study.get_trials(deepcopy=False) if _state(t) == _COMPLETE]
@@ -293,6 +295,10 @@ def figure_histories(studies: Mapping[str, Any]) -> Figure:
         xs = np.array([t.number for t in complete], dtype=float)
         best = best_so_far([t.values[0] for t in complete], _maximise(study.directions[0]))
         ax.plot(xs, best, drawstyle="steps-post", lw=1.5, label=label)
+        lowest = min(lowest, float(np.min(best)))
+    if lowest > 0 and np.isfinite(lowest):
+        # The first trials are often ten times the best: a log axis keeps the end readable.
+        ax.set_yscale("log")
     if empty:
         _note(ax, f"no completed trial: {', '.join(empty)}")
     ax.set_ylabel(f"best so far: {objective_label(name)}" if name else "", fontsize="small")
