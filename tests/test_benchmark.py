@@ -32,6 +32,7 @@ from neurotrack.experiments.benchmark import (
 )
 from neurotrack.io.benchmark import FILES, write_benchmark
 from neurotrack.layout import METRIC_NAMES
+from neurotrack.outputs import MANIFEST
 from neurotrack.scenario import load_scenario, with_overrides
 from neurotrack.simulate import simulate
 
@@ -281,7 +282,7 @@ def test_tables_are_byte_identical_across_runs_and_chunks(smoke, tmp_path):
     write_benchmark(again, tmp_path / "b", figures=False)
     for name in ("benchmark.csv", "leaderboard.csv", "leaderboard.md"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
-    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == sorted(FILES)
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == sorted([*FILES, MANIFEST])
 
 
 def test_runs_are_the_single_runs_with_the_plans_seeds(smoke):
@@ -308,7 +309,7 @@ def test_cli_writes_every_file_and_the_leaderboard_is_scipys_over_benchmark_csv(
     out = tmp_path / "bench"
     res = runner.invoke(app, ["benchmark", "--suite", "smoke", "--seeds", "3", "--out", str(out)])
     assert res.exit_code == 0, res.output
-    assert sorted(p.name for p in out.iterdir()) == sorted([*FILES, "figures"])
+    assert sorted(p.name for p in out.iterdir()) == sorted([*FILES, MANIFEST, "figures"])
     plan = plan_benchmark(load_suite("smoke"))
     figures = sorted(p.name for p in (out / "figures").iterdir())
     assert figures == sorted(

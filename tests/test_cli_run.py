@@ -30,6 +30,7 @@ def test_run_writes_the_files_and_figures(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == [
         "figures",
         "metrics.json",
+        "neurotrack.json",
         "scenario.toml",
         "timeseries.csv",
     ]
@@ -44,6 +45,7 @@ def test_run_writes_the_files_and_figures(tmp_path):
     )
     assert sorted(p.name for p in bare.iterdir()) == [
         "metrics.json",
+        "neurotrack.json",
         "scenario.toml",
         "timeseries.csv",
     ]

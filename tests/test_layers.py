@@ -58,6 +58,7 @@ LAYERS: dict[str, int] = {
     "neurotrack.render": 6,
     # L7: run, comparison, Monte Carlo and sweep directories (files and figures).
     "neurotrack.io.*": 7,
+    "neurotrack.outputs": 7,
     # L8: the command line, and the package root (a lazy facade over the layers).
     "neurotrack.cli": 8,
     "neurotrack": 8,

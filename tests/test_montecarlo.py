@@ -70,6 +70,7 @@ def test_cli_writes_the_files_and_the_statistics_of_runs_csv(tmp_path):
             "figures/mc_error_band.png",
             "figures/mc_histograms.png",
             "figures/mc_nees.png",
+            "neurotrack.json",
             "runs.csv",
             "scenario.toml",
             "summary.json",

@@ -172,7 +172,7 @@ def test_cli_refuses_an_out_dir_that_is_not_a_tune_directory(tmp_path):
         "1",
     )
     assert result.exit_code == 2
-    assert "not a tune directory" in result.output
+    assert "is not a tuning study" in result.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
 
 
@@ -396,6 +396,7 @@ def test_impossible_constraint_is_an_infeasible_study_not_a_crash(tmp_path):
     assert "no trial met the constraints" in result.output
     assert "position_rmse<=0" in result.output
     assert sorted(p.name for p in out.iterdir()) == [
+        "neurotrack.json",
         "study.db",
         "summary.json",
         "trials.csv",

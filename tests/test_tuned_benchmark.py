@@ -347,7 +347,7 @@ def test_cli_refuses_a_directory_that_is_not_a_tuned_benchmark(tmp_path):
     (out / "notes.txt").write_text("mine", encoding="utf-8")
     result = _bench("--suite", str(_suite(tmp_path)), "--tune-budget", "1", "--out", str(out))
     assert result.exit_code == 2
-    assert "is not a tuned benchmark directory" in result.output
+    assert "is not a tuned benchmark" in result.output
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
 
 

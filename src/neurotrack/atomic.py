@@ -96,6 +96,28 @@ def _sync_tree(root: Path) -> None:
             _sync(os.path.join(folder, name))
 
 
+def umask() -> int:
+    """The process's file mode creation mask (read without changing it where Linux allows)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _new_directory(prefix: str, parent: Path) -> Path:
+    """A fresh hidden directory with the mode of any new directory (0777 less the umask;
+    :func:`tempfile.mkdtemp` gives 0700, which the published output would keep)."""
+    tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+    os.chmod(tmp, 0o777 & ~umask())
+    return tmp
+
+
 @contextmanager
 def atomic_directory(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     """Build a directory in a fresh temporary sibling, then move it into place.
@@ -103,21 +125,33 @@ def atomic_directory(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     Yields the temporary path; when the block succeeds its files are synced to disk and it
     replaces ``out_dir`` in one rename (an earlier ``out_dir`` is moved aside first and
     then removed), so a reader never sees a half-written directory and a failure leaves
-    ``out_dir`` untouched.
+    ``out_dir`` untouched.  On any failure, an interrupt included, nothing of the attempt
+    is left behind; when two writers publish to one ``out_dir`` at once, the last one wins
+    and neither leaves a temporary.  The published directory has the mode of a new
+    directory (0777 less the umask).  Whether ``out_dir`` may be replaced at all is the
+    caller's decision (:func:`neurotrack.outputs.claim`).
     """
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = _new_directory(f".{out.name}.", out.parent)
+    old: Path | None = None
     try:
         yield tmp
         _sync_tree(tmp)
-        if out.exists():
+        if out.exists() or out.is_symlink():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+            with suppress(FileNotFoundError):
+                # Another writer may have moved it aside already: then there is nothing
+                # to keep, and the rename below publishes this one.
+                os.replace(out, old / out.name)
+        os.replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and (old / out.name).exists() and not out.exists():
+            # Put the earlier directory back: a failed publish must not lose it.
+            with suppress(OSError):
+                os.replace(old / out.name, out)
         raise
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)

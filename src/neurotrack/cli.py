@@ -34,6 +34,7 @@ from rich.text import Text
 from neurotrack.atomic import atomic_directory, json_value
 from neurotrack.errors import InputError, RunError
 from neurotrack.layout import METRIC_UNITS
+from neurotrack.outputs import check_path, claim
 from neurotrack.plants.mujoco_model import INSTALL
 from neurotrack.scenario import (
     PlantWarning,
@@ -157,6 +158,15 @@ Sets = Annotated[
 ]
 Seed = Annotated[int | None, typer.Option("--seed", help="Override sim.seed.")]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print no results.")]
+Force = Annotated[
+    bool,
+    typer.Option(
+        "--force",
+        help="Replace what is at --out even when it is not this command's kind of output "
+        "(a directory of yours, a file, another kind of output). Without it only a new "
+        "path, an empty directory or this command's own output is replaced.",
+    ),
+]
 AsJson = Annotated[bool, typer.Option("--json", help="Print only the results, as JSON.")]
 NoPlots = Annotated[bool, typer.Option("--no-plots", help="Do not draw the figures.")]
 ScenarioArg = Annotated[
@@ -176,20 +186,27 @@ def run(
     no_plots: NoPlots = False,
     quiet: Quiet = False,
     as_json: AsJson = False,
+    force: Force = False,
 ) -> None:
     """Simulate one scenario; write metrics.json, timeseries.csv, scenario.toml, figures/."""
     loaded = _load(scenario, sets or [], seed)
     out_dir = out if out is not None else Path("out") / loaded.name
+    with _exit_codes():
+        claim(out_dir, "run", force)
     from neurotrack.io.runs import write_run
     from neurotrack.simulate import simulate
 
-    with _progress(not (quiet or as_json)) as progress, _exit_codes(out_dir):
+    with (
+        _interrupts(out_dir),
+        _progress(not (quiet or as_json)) as progress,
+        _exit_codes(out_dir),
+    ):
         task = progress.add_task("simulating (a first run compiles the kernel, ~20 s)", total=2)
         result = simulate(loaded)
         progress.update(
             task, advance=1, description="writing results" + ("" if no_plots else " and figures")
         )
-        write_run(result, out_dir, figures=not no_plots)
+        write_run(result, out_dir, figures=not no_plots, force=force)
         progress.update(task, advance=1)
 
     metrics = result.metrics()
@@ -217,17 +234,44 @@ def _load_run(run_dir: Path):
         raise _fail(f"{run_dir}: {exc}", 2) from None
 
 
+def _check_figures_dir(folder: Path, force: bool) -> None:
+    """``plot`` replaces RUN_DIR/figures only when it is absent or holds nothing but
+    PNG files (the figures it draws), unless --force."""
+    if force or not (folder.exists() or folder.is_symlink()):
+        return
+    if folder.is_symlink() or not folder.is_dir():
+        raise _fail(f"{folder}: is not a directory of figures; add --force to replace it", 2)
+    others = sorted(
+        p.name for p in folder.iterdir() if not (p.is_file() and p.suffix.lower() == ".png")
+    )
+    if others:
+        shown = ", ".join(others[:3]) + (", …" if len(others) > 3 else "")
+        raise _fail(
+            f"{folder}: holds files that are not figures ({shown}); move them, or add "
+            "--force to replace the directory",
+            2,
+        )
+
+
 @app.command()
 def plot(
     run_dir: Annotated[Path, typer.Argument(help="A directory written by `neurotrack run`.")],
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force", help="Replace RUN_DIR/figures even when it holds files other than PNGs."
+        ),
+    ] = False,
 ) -> None:
     """Redraw a run's figures into RUN_DIR/figures from its saved results."""
     result = _load_run(run_dir)
+    folder = run_dir / "figures"
+    _check_figures_dir(folder, force)
     from neurotrack.plots import save_figures
 
-    with atomic_directory(run_dir / "figures") as tmp:
+    with _interrupts(folder), _exit_codes(folder), atomic_directory(folder) as tmp:
         paths = save_figures(result, tmp)
-    typer.echo(f"{len(paths)} figures written to {run_dir / 'figures'}", err=True)
+    typer.echo(f"{len(paths)} figures written to {folder}", err=True)
 
 
 class Engine(StrEnum):
@@ -268,11 +312,20 @@ def animate(
             "--height", min=16, help="Frame height in pixels, --engine mujoco only (default 480)."
         ),
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the file at --out if it exists.")
+    ] = False,
 ) -> None:
     """Animate a saved run: a plan view of the robot, the reference, the estimate and its
     uncertainty, or with --engine mujoco the run replayed in the MuJoCo scene."""
+    with _exit_codes():
+        check_path(out)
     if out.suffix.lower() not in (".gif", ".mp4"):
         raise _fail(f"--out {out}: the file must end in .gif or .mp4", 2)
+    if out.is_dir():
+        raise _fail(f"--out {out}: is a directory; give a file name ending in .gif or .mp4", 2)
+    if (out.exists() or out.is_symlink()) and not force:
+        raise _fail(f"--out {out}: the file exists; add --force to replace it", 2)
     if engine is Engine.matplotlib and (width is not None or height is not None):
         raise _fail(
             "--width and --height apply to --engine mujoco only (the matplotlib "
@@ -288,9 +341,16 @@ def animate(
 
         errors = (ValueError, ImportError, RenderError)
     try:
-        n = draw(
-            result, out, engine=engine.value, fps=fps, max_frames=frames, width=width, height=height
-        )
+        with _interrupts(out), _exit_codes(out):
+            n = draw(
+                result,
+                out,
+                engine=engine.value,
+                fps=fps,
+                max_frames=frames,
+                width=width,
+                height=height,
+            )
     except errors as exc:
         raise _fail(str(exc), 2) from None
     typer.echo(f"{n} frames written to {out}", err=True)
@@ -344,6 +404,7 @@ def compare(
     no_plots: NoPlots = False,
     quiet: Quiet = False,
     as_json: AsJson = False,
+    force: Force = False,
 ) -> None:
     """Run one scenario under several controllers, estimators or plants, with identical noise."""
     from neurotrack.compare import compare as run_all
@@ -355,7 +416,13 @@ def compare(
         runs = variants(loaded, _split(controllers), _split(estimators), _split(plants))
     _require_physics(list(runs.values()))
     out_dir = out if out is not None else Path("out") / f"{loaded.name}-compare"
-    with _progress(not (quiet or as_json)) as progress, _exit_codes(out_dir):
+    with _exit_codes():
+        claim(out_dir, "comparison", force)
+    with (
+        _interrupts(out_dir),
+        _progress(not (quiet or as_json)) as progress,
+        _exit_codes(out_dir),
+    ):
         task = progress.add_task("simulating", total=len(runs) + 1)
         comparison = run_all(
             loaded,
@@ -365,7 +432,7 @@ def compare(
             plants=_split(plants),
         )
         progress.update(task, description="writing results")
-        write_comparison(comparison, out_dir, figures=not no_plots)
+        write_comparison(comparison, out_dir, figures=not no_plots, force=force)
         progress.advance(task)
     rows = comparison.table()
     if as_json:
@@ -425,6 +492,18 @@ def _interruptible():
         signal.signal(signal.SIGTERM, previous)
 
 
+@contextlib.contextmanager
+def _interrupts(out: Path) -> Iterator[None]:
+    """SIGTERM and Ctrl-C during a command that writes ``out`` in one piece: the writer
+    removes its temporary files, ``out`` keeps what it held, and the command says so."""
+    try:
+        with _interruptible():
+            yield
+    except (_Interrupted, KeyboardInterrupt) as exc:
+        code = 143 if isinstance(exc, _Interrupted) else 130
+        raise _fail(f"interrupted; nothing was written to {out}", code) from None
+
+
 Workers = Annotated[
     int | None,
     typer.Option(
@@ -469,6 +548,7 @@ def montecarlo(
     no_plots: NoPlots = False,
     quiet: Quiet = False,
     as_json: AsJson = False,
+    force: Force = False,
 ) -> None:
     """Run one scenario over many seeds; write runs.csv, summary.json, bands.csv, figures/.
 
@@ -476,6 +556,8 @@ def montecarlo(
     """
     loaded = _load(scenario, sets or [], seed)
     out_dir = out if out is not None else Path("out") / f"{loaded.name}-montecarlo"
+    with _exit_codes():
+        claim(out_dir, "montecarlo", force)
     from neurotrack.experiments import run_montecarlo
     from neurotrack.io.experiments import write_montecarlo
 
@@ -495,7 +577,7 @@ def montecarlo(
             progress.update(
                 task, description="writing results" + ("" if no_plots else " and figures")
             )
-            write_montecarlo(mc, out_dir, figures=not no_plots)
+            write_montecarlo(mc, out_dir, figures=not no_plots, force=force)
             progress.advance(task)
     except (_Interrupted, KeyboardInterrupt) as exc:
         code = 143 if isinstance(exc, _Interrupted) else 130
@@ -588,6 +670,7 @@ def sweep(
     sets: Sets = None,
     no_plots: NoPlots = False,
     quiet: Quiet = False,
+    force: Force = False,
 ) -> None:
     """Run a scenario over a grid of settings; write cells/, runs.csv, summary.csv, figures/.
 
@@ -604,6 +687,8 @@ def sweep(
         )
     _require_physics([cell.scenario for cell in plan.cells])
     out_dir = out if out is not None else Path("out") / f"{plan.cells[0].scenario.name}-sweep"
+    with _exit_codes():
+        claim(out_dir, "sweep", force)
     n_cells = len(plan.cells)
     finished = [0]
 
@@ -634,6 +719,7 @@ def sweep(
                     cluster=cluster,
                     connect_timeout=connect_timeout,
                     metric=metric,
+                    force=force,
                     figures=not no_plots,
                     on_start=on_start,
                     on_cell=on_cell,
@@ -782,6 +868,7 @@ def benchmark(
             help="Optuna storage of the studies (default: sqlite:///OUT/tuning/study.db).",
         ),
     ] = None,
+    force: Force = False,
 ) -> None:
     """Run every controller of a suite in every cell over the same seeds; write
     benchmark.csv, leaderboard.csv, leaderboard.md, benchmark.json, figures/.
@@ -818,11 +905,13 @@ def benchmark(
             err=True,
         )
     out_dir = out if out is not None else Path("out") / f"{plan.suite.name}-benchmark"
+    with _exit_codes():
+        claim(out_dir, "benchmark" if tune_budget is None else "tuned benchmark", force)
     if tune_budget is not None:
         from neurotrack.experiments.tuned import TuningBudget
 
         budget = TuningBudget(tune_budget, tune_runs, tune_objective, tune_statistic, tune_seed)
-        plan = _tune_benchmark(plan, budget, out_dir, tune_storage, quiet, no_figures)
+        plan = _tune_benchmark(plan, budget, out_dir, tune_storage, quiet, no_figures, force)
     try:
         with _interruptible(), _progress(not quiet) as progress, _exit_codes(out_dir):
             task = progress.add_task(
@@ -842,7 +931,11 @@ def benchmark(
                 task, description="writing results" + ("" if no_figures else " and figures")
             )
             write_benchmark(
-                result, out_dir, figures=not no_figures, in_place=tune_budget is not None
+                result,
+                out_dir,
+                figures=not no_figures,
+                in_place=tune_budget is not None,
+                force=force and tune_budget is None,
             )
             progress.advance(task)
     except (_Interrupted, KeyboardInterrupt) as exc:
@@ -885,7 +978,9 @@ def benchmark(
         typer.echo(f"results written to {out_dir}", err=True)
 
 
-def _tune_benchmark(plan, budget, out_dir: Path, storage: str | None, quiet: bool, no_figures):
+def _tune_benchmark(
+    plan, budget, out_dir: Path, storage: str | None, quiet: bool, no_figures: bool, force: bool
+):
     """Tune every controller of a benchmark plan (``benchmark --tune-budget``): the plan
     with the tuned scenarios, after ``OUT/tuning`` is written."""
     from neurotrack.experiments.tune import require_optuna
@@ -896,7 +991,7 @@ def _tune_benchmark(plan, budget, out_dir: Path, storage: str | None, quiet: boo
         specs = plan_tuning(plan, budget)
     with _exit_codes(out_dir):
         require_optuna()  # before anything is written
-        prepare_tuned_dir(specs, out_dir)
+        prepare_tuned_dir(specs, out_dir, force)
     url = storage or default_storage(out_dir)
     where = "the --tune-storage database" if storage else str(out_dir / "tuning" / "study.db")
     total = len(specs) * budget.trials
@@ -909,13 +1004,23 @@ def _tune_benchmark(plan, budget, out_dir: Path, storage: str | None, quiet: boo
         ):
             task = progress.add_task(describe(budget, len(plan.cells), len(specs)), total=total)
             done = [0]
+            current = [""]
 
             def on_start(label: str) -> None:
+                current[0] = label
                 progress.update(task, description=f"tuning {label}")
 
             def on_trial(study, trial) -> None:
                 done[0] += 1
-                progress.update(task, completed=min(done[0], total))
+                values = [t.value for t in study.get_trials(deepcopy=False) if t.value is not None]
+                best = (
+                    f"best {budget.objective} {min(values):.4g}" if values else "no complete trial"
+                )
+                progress.update(
+                    task,
+                    completed=min(done[0], total),
+                    description=f"tuning {current[0]}: {best}",
+                )
 
             tuned = tune_controllers(specs, url, on_start=on_start, on_trial=on_trial)
             result = tuned_plan(plan, budget, tuned)
@@ -1060,6 +1165,14 @@ def tune(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print only the summary, as JSON.")
     ] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Start over: remove what is at --out first (a tune directory of another "
+            "study, or of this one, included; a --storage database is not touched).",
+        ),
+    ] = False,
 ) -> None:
     """Tune a scenario's settings with Optuna over common seeds; validate the best on
     held-out seeds; write study.db, trials.csv, summary.json, best.toml, figures/.
@@ -1095,7 +1208,7 @@ def tune(
     out_dir = out if out is not None else Path("out") / f"{loaded.name}-tune"
     with _exit_codes(out_dir):
         require_optuna()  # before anything is written
-        prepare_tune_dir(spec, out_dir)
+        prepare_tune_dir(spec, out_dir, force)
     url = storage or default_storage(out_dir)
     # A server URL may hold a password: it is not echoed.
     where = "the --storage database" if storage else str(Path(out_dir) / "study.db")

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from neurotrack.atomic import atomic_directory, json_value, write_atomic
 from neurotrack.experiments.benchmark import BenchmarkResult
+from neurotrack.outputs import claim, mark
 from neurotrack.plots.benchmark import save_benchmark_figures
 
 FILES = ("benchmark.csv", "leaderboard.csv", "leaderboard.md", "benchmark.json")
@@ -53,7 +54,11 @@ def _texts(result: BenchmarkResult) -> dict[str, str]:
 
 
 def write_benchmark(
-    result: BenchmarkResult, out_dir: str | os.PathLike, figures: bool = True, in_place=False
+    result: BenchmarkResult,
+    out_dir: str | os.PathLike,
+    figures: bool = True,
+    in_place: bool = False,
+    force: bool = False,
 ) -> Path:
     """Write a benchmark's files (see the module docstring) into ``out_dir``.
 
@@ -61,12 +66,16 @@ def write_benchmark(
     ----------
     result : neurotrack.experiments.benchmark.BenchmarkResult
     out_dir : path
-        Replaced as a whole; nothing is left half-written on a failure.
+        Replaced as a whole (an absent path, an empty directory or a benchmark directory:
+        :func:`neurotrack.outputs.claim`); nothing is left half-written on a failure.
     figures : bool
         Draw ``figures/`` too.
     in_place : bool
-        Keep ``out_dir`` and what else it holds (a tuned benchmark's ``tuning/``): each
-        file is replaced atomically, ``figures/`` as a whole.
+        Keep ``out_dir`` and what else it holds (a tuned benchmark's ``tuning/``, whose
+        :func:`neurotrack.io.tuned.prepare_tuned_dir` claimed the directory): each file
+        is replaced atomically, ``figures/`` as a whole.
+    force : bool
+        Replace whatever is at ``out_dir`` (not with ``in_place``).
 
     Returns
     -------
@@ -81,7 +90,9 @@ def write_benchmark(
             with atomic_directory(out / "figures") as tmp:
                 save_benchmark_figures(result, tmp)
         return out
+    claim(out_dir, "benchmark", force)
     with atomic_directory(out_dir) as tmp:
+        mark(tmp, "benchmark")
         for name, text in _texts(result).items():
             (tmp / name).write_text(text, encoding="utf-8")
         if figures:

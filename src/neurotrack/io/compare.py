@@ -11,6 +11,7 @@ from pathlib import Path
 from neurotrack.atomic import atomic_directory
 from neurotrack.compare import Comparison
 from neurotrack.io.runs import write_run_files
+from neurotrack.outputs import claim, mark
 from neurotrack.plots import save_comparison_figures
 
 
@@ -19,17 +20,21 @@ def _dir_name(label: str) -> str:
 
 
 def write_comparison(
-    comparison: Comparison, out_dir: str | os.PathLike, figures: bool = True
+    comparison: Comparison, out_dir: str | os.PathLike, figures: bool = True, force: bool = False
 ) -> Path:
     """Write ``comparison.csv``, one run directory per variant and the overlay figures.
 
     Layout: ``out_dir/comparison.csv``; ``out_dir/<label>/`` as written by
     :func:`neurotrack.io.runs.write_run` (``/`` in a label becomes ``-``); with ``figures``,
-    ``out_dir/figures/compare_*.png``.  Written atomically as a whole.
+    ``out_dir/figures/compare_*.png``; ``out_dir/neurotrack.json`` marks it.  Written
+    atomically as a whole, over an absent path, an empty directory or a comparison (any
+    path with ``force``; :func:`neurotrack.outputs.claim`).
     """
     rows = comparison.table()
+    claim(out_dir, "comparison", force)
     with atomic_directory(out_dir) as tmp:
-        with open(tmp / "comparison.csv", "w", newline="") as fh:
+        mark(tmp, "comparison")
+        with open(tmp / "comparison.csv", "w", newline="", encoding="utf-8") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
             writer.writeheader()
             for row in rows:

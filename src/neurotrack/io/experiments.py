@@ -10,6 +10,7 @@ Monte Carlo (:func:`write_montecarlo`), written in one piece
     OUT/bands.csv       per kept time: position-error p5/p50/p95, mean NEES and
                         its 95 % χ² band
     OUT/scenario.toml   the resolved scenario
+    OUT/neurotrack.json the mark of a Monte Carlo directory (neurotrack.outputs)
     OUT/figures/        mc_histograms, mc_error_band, mc_nees (.png)
 
 Sweep (:func:`write_sweep`): the cells and tables of
@@ -37,12 +38,13 @@ from neurotrack.experiments.sweep import (
 )
 from neurotrack.experiments.tables import csv_text, float_text, write_parquet
 from neurotrack.layout import METRIC_NAMES
+from neurotrack.outputs import claim, mark, remove
 from neurotrack.plots import save_montecarlo_figures, save_sweep_figures
 from neurotrack.scenario import scenario_to_toml
 
 
 def write_montecarlo(
-    mc: MonteCarloResult, out_dir: str | os.PathLike, figures: bool = True
+    mc: MonteCarloResult, out_dir: str | os.PathLike, figures: bool = True, force: bool = False
 ) -> Path:
     """Write a Monte Carlo's files (see the module docstring) into ``out_dir`` at once.
 
@@ -50,9 +52,13 @@ def write_montecarlo(
     ----------
     mc : neurotrack.experiments.MonteCarloResult
     out_dir : path
-        Replaced as a whole; nothing is left half-written on a failure.
+        Replaced as a whole (an absent path, an empty directory or a Monte Carlo
+        directory: :func:`neurotrack.outputs.claim`); nothing is left half-written on a
+        failure.
     figures : bool
         Draw ``figures/`` too.
+    force : bool
+        Replace whatever is at ``out_dir``.
 
     Returns
     -------
@@ -70,7 +76,9 @@ def write_montecarlo(
         name: {k: json_value(v) for k, v in stats.items()}
         for name, stats in mc.summary()["metrics"].items()
     }
+    claim(out_dir, "montecarlo", force)
     with atomic_directory(out_dir) as tmp:
+        mark(tmp, "montecarlo")
         (tmp / "runs.csv").write_text(montecarlo_runs_csv(mc), encoding="utf-8")
         write_parquet(
             tmp / "runs.parquet",
@@ -133,6 +141,7 @@ def write_sweep(
     *,
     metric: str = "position_rmse",
     figures: bool = True,
+    force: bool = False,
     **options,
 ) -> SweepOutcome:
     """Run a sweep's unfinished cells, write its tables, then draw its figure.
@@ -146,6 +155,10 @@ def write_sweep(
         The metric of the figure.
     figures : bool
         Draw ``figures/sweep_<metric>.png`` (for a grid of one or two keys).
+    force : bool
+        Remove what is at ``out_dir`` first, whatever it is (a sweep there starts over);
+        without it, ``out_dir`` must be absent, empty or a sweep directory
+        (:func:`neurotrack.outputs.claim`).
     **options
         The keyword arguments of :func:`neurotrack.experiments.run_sweep` (workers,
         chunk, cluster, connect_timeout, threads, on_start, on_progress, on_cell).
@@ -164,6 +177,9 @@ def write_sweep(
         As :func:`neurotrack.experiments.run_sweep`.
     """
     check_metric(metric)
+    claim(out_dir, "sweep", force)
+    if force and (Path(out_dir).exists() or Path(out_dir).is_symlink()):
+        remove(out_dir)
     outcome = run_sweep(plan, out_dir, **options)
     if not figures:
         return outcome

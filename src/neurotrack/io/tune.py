@@ -3,6 +3,7 @@
 ::
 
     OUT/tune.json       the manifest: marks a tune directory and names its study
+    OUT/neurotrack.json the mark every output directory has (neurotrack.outputs)
     OUT/study.db        the Optuna study (SQLite), written in place as the trials finish:
                         the state a rerun of the same command resumes from
     OUT/trials.csv      one row per trial: number, state, parameters, statistics,
@@ -32,6 +33,7 @@ from pathlib import Path
 from neurotrack.atomic import atomic_directory, write_atomic
 from neurotrack.experiments.tune import TuneError, TuneResult, TuneSpec
 from neurotrack.io.benchmark import _json_ready
+from neurotrack.outputs import claim, mark, remove
 from neurotrack.plots import tune as tune_plots
 from neurotrack.scenario import scenario_to_toml, with_overrides
 from neurotrack.simulate import simulate
@@ -47,38 +49,42 @@ def default_storage(out_dir: str | os.PathLike) -> str:
     return f"sqlite:///{(Path(out_dir) / STUDY_FILE).resolve()}"
 
 
-def prepare_tune_dir(spec: TuneSpec, out_dir: str | os.PathLike) -> Path:
+def prepare_tune_dir(spec: TuneSpec, out_dir: str | os.PathLike, force: bool = False) -> Path:
     """Make ``out_dir`` a tune directory for ``spec``'s study, or check that it is one.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+    out_dir : path
+    force : bool
+        Remove whatever is at ``out_dir`` first (a tune directory too: its study starts
+        over).
 
     Raises
     ------
+    neurotrack.outputs.OutputError
+        ``out_dir`` holds something that is not a tune directory (:func:`claim`).
     TuneError
-        ``out_dir`` exists and is not a directory, or is not empty and has no
-        manifest, or its manifest names another study.
+        Its manifest names another study.
     """
-    out = Path(out_dir)
+    out = claim(out_dir, "tune", force)
     manifest = out / MANIFEST
-    if out.exists():
-        if not out.is_dir():
-            raise TuneError(f"--out {out}: exists and is not a directory")
-        if manifest.is_file():
-            try:
-                held = json.loads(manifest.read_text(encoding="utf-8")).get("study_name")
-            except (ValueError, AttributeError):
-                held = None
-            if held != spec.study_name:
-                raise TuneError(
-                    f"--out {out}: holds the study {held!r}, not this request's "
-                    f"{spec.study_name!r} (another scenario, ranges, objectives, seeds or "
-                    "sampler); use another --out"
-                )
-            return out
-        if any(out.iterdir()):
+    if force and (out.exists() or out.is_symlink()):
+        remove(out)
+    if manifest.is_file():
+        try:
+            held = json.loads(manifest.read_text(encoding="utf-8")).get("study_name")
+        except (ValueError, AttributeError):
+            held = None
+        if held != spec.study_name:
             raise TuneError(
-                f"--out {out}: exists and is not a tune directory (no {MANIFEST}); "
-                "use a new or empty directory"
+                f"--out {out}: holds the study {held!r}, not this request's "
+                f"{spec.study_name!r} (another scenario, ranges, objectives, seeds or "
+                "sampler); use another --out, or --force to start over"
             )
+        return out
     out.mkdir(parents=True, exist_ok=True)
+    mark(out, "tune")
     data = {"kind": "neurotrack tune", "study_name": spec.study_name}
     write_atomic(manifest, json.dumps(data, indent=2) + "\n")
     return out

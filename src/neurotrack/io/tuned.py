@@ -32,6 +32,7 @@ from neurotrack.atomic import write_atomic
 from neurotrack.experiments.tune import TuneSpec
 from neurotrack.experiments.tuned import TunedController, TuningError
 from neurotrack.io.benchmark import _json_ready
+from neurotrack.outputs import claim, mark, remove
 from neurotrack.plots.style import save_figure
 from neurotrack.plots.tune import figure_histories
 
@@ -46,40 +47,46 @@ def default_storage(out_dir: str | os.PathLike) -> str:
     return f"sqlite:///{(Path(out_dir) / FOLDER / STUDY_FILE).resolve()}"
 
 
-def prepare_tuned_dir(specs: Mapping[str, TuneSpec], out_dir: str | os.PathLike) -> Path:
+def prepare_tuned_dir(
+    specs: Mapping[str, TuneSpec], out_dir: str | os.PathLike, force: bool = False
+) -> Path:
     """Make ``out_dir`` a tuned benchmark directory for these studies, or check that it
     is one.
 
+    Parameters
+    ----------
+    specs : mapping of str to TuneSpec
+    out_dir : path
+    force : bool
+        Remove whatever is at ``out_dir`` first (a tuned benchmark too: its studies start
+        over).
+
     Raises
     ------
+    neurotrack.outputs.OutputError
+        ``out_dir`` holds something that is not a tuned benchmark (:func:`claim`).
     TuningError
-        ``out_dir`` exists and is not a directory, or is not empty and has no manifest,
-        or its manifest names other studies.
+        Its manifest names other studies.
     """
-    out = Path(out_dir)
+    out = claim(out_dir, "tuned benchmark", force)
     manifest = out / FOLDER / MANIFEST
     studies = {label: spec.study_name for label, spec in specs.items()}
-    if out.exists():
-        if not out.is_dir():
-            raise TuningError(f"--out {out}: exists and is not a directory")
-        if manifest.is_file():
-            try:
-                held = json.loads(manifest.read_text(encoding="utf-8")).get("studies")
-            except (ValueError, AttributeError):
-                held = None
-            if held != studies:
-                raise TuningError(
-                    f"--out {out}: holds a tuned benchmark of another request (suite, "
-                    "controllers, ranges, objective, tuning seeds or sampler seed); use "
-                    "another --out"
-                )
-            return out
-        if any(out.iterdir()):
+    if force and (out.exists() or out.is_symlink()):
+        remove(out)
+    if manifest.is_file():
+        try:
+            held = json.loads(manifest.read_text(encoding="utf-8")).get("studies")
+        except (ValueError, AttributeError):
+            held = None
+        if held != studies:
             raise TuningError(
-                f"--out {out}: exists and is not a tuned benchmark directory (no "
-                f"{FOLDER}/{MANIFEST}); use a new or empty directory"
+                f"--out {out}: holds a tuned benchmark of another request (suite, "
+                "controllers, ranges, objective, tuning seeds or sampler seed); use "
+                "another --out, or --force to start over"
             )
+        return out
     (out / FOLDER).mkdir(parents=True, exist_ok=True)
+    mark(out, "tuned benchmark")
     write_atomic(manifest, json.dumps({"kind": KIND, "studies": studies}, indent=2) + "\n")
     return out
 
