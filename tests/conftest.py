@@ -22,11 +22,14 @@ from hypothesis import HealthCheck, settings
 
 # The compiled kernels make the first example of a property slow; deadlines would only
 # measure compilation.
+# Derandomized: the same examples on every run, so a test run (CI included) is reproducible;
+# NEUROTRACK_HYPOTHESIS_RANDOM=1 explores new examples.
 settings.register_profile(
     "neurotrack",
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
     max_examples=int(os.environ.get("NEUROTRACK_MAX_EXAMPLES", "40")),
+    derandomize=not os.environ.get("NEUROTRACK_HYPOTHESIS_RANDOM"),
 )
 settings.load_profile("neurotrack")
 

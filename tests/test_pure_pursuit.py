@@ -200,6 +200,9 @@ def test_lookahead_point_is_at_the_target_distance(kind):
     t=st.floats(0.0, 30.0),
 )
 def test_on_a_circle_the_pursuit_arc_is_the_circle(radius, speed, phase, t):
+    # The look-ahead point exists on the circle only if L_d fits in its diameter.
+    l_d = min(max(GAINS["lookahead_time"] * speed, GAINS["lookahead_min"]), GAINS["lookahead_max"])
+    assume(l_d < 2.0 * radius)
     ref = reference_from_config(CircleReference(radius=radius, speed=speed, start_angle=phase))
     x, y, theta, v_d, omega_d = reference_state(ref, t)[:5]
     tau_p = projection(ref, t, x, y)
