@@ -1,9 +1,12 @@
-"""Animations: the frame count asked for, the frame size of the figure, atomic files, and
-clear errors for file types that cannot be written."""
+"""Animations: the frame count asked for, the frame size of the figure, atomic files, a real
+MP4 read back with ffprobe, and clear errors for file types that cannot be written."""
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
+import subprocess
 
 import pytest
 from matplotlib import animation as mpl_animation
@@ -99,6 +102,67 @@ def test_existing_file_is_replaced(short_run, tmp_path):
 def test_bad_suffix_is_refused(short_run, tmp_path, name):
     with pytest.raises(ValueError, match=r"\.gif.*\.mp4"):
         animation.animate(short_run, tmp_path / name, max_frames=3)
+    assert os.listdir(tmp_path) == []
+
+
+def probe(path) -> dict:
+    """What ffprobe finds in a video file: its first video stream, frames counted by
+    decoding them (not the container's claim)."""
+    out = subprocess.run(
+        [
+            "ffprobe",
+            "-v",
+            "error",
+            "-count_frames",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=codec_type,width,height,r_frame_rate,avg_frame_rate,nb_read_frames",
+            "-show_entries",
+            "format=format_name",
+            "-of",
+            "json",
+            str(path),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=60,
+    )
+    info = json.loads(out.stdout)
+    (stream,) = info["streams"]
+    return {**stream, "format_name": info["format"]["format_name"]}
+
+
+# .ci/run installs ffmpeg when it is missing and stops if it cannot, so there these run.
+needs_ffmpeg = pytest.mark.skipif(
+    shutil.which("ffmpeg") is None or shutil.which("ffprobe") is None,
+    reason="ffmpeg/ffprobe not installed (CI installs them)",
+)
+
+
+@needs_ffmpeg
+@pytest.mark.parametrize("fps, frames", [(10, 12), (25, 7)])
+def test_mp4_has_the_frames_size_and_rate_asked_for(short_run, tmp_path, fps, frames):
+    out = tmp_path / "run.mp4"
+    assert animation.animate(short_run, out, fps=fps, max_frames=frames) == frames
+    info = probe(out)
+    assert "mp4" in info["format_name"].split(",")
+    assert info["codec_type"] == "video"
+    assert int(info["nb_read_frames"]) == frames
+    assert (info["width"], info["height"]) == _expected_size()
+    assert info["r_frame_rate"] == info["avg_frame_rate"] == f"{fps}/1"
+    assert os.listdir(tmp_path) == ["run.mp4"]
+
+
+@pytest.mark.parametrize("size", [(321, 240), (320, 241)])
+def test_mp4_of_odd_size_is_refused(short_run, tmp_path, monkeypatch, size):
+    # Refused before anything is rendered, so this needs neither MuJoCo nor ffmpeg.
+    monkeypatch.setattr(mpl_animation.writers, "is_available", lambda name: True)
+    with pytest.raises(ValueError, match=rf"width {size[0]} x height {size[1]}.*even"):
+        animation.animate(
+            short_run, tmp_path / "run.mp4", engine="mujoco", width=size[0], height=size[1]
+        )
     assert os.listdir(tmp_path) == []
 
 

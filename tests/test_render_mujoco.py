@@ -1,6 +1,6 @@
 """`neurotrack animate --engine mujoco`: the replayed frames show the robot where the log
-puts it and the reference path; the GIF has the frames and size asked for; the .mp4 path
-feeds ffmpeg frames of that size; bad input is refused with exit 2 and no file.
+puts it and the reference path; the GIF and the MP4 (read back with ffprobe) have the frames
+and size asked for; bad input is refused with exit 2 and no file.
 
 MuJoCo binds its OpenGL backend when it is first imported, and another test module may
 have imported it in this process already (with MUJOCO_GL unset: GLFW, which needs a
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -163,27 +164,13 @@ def test_cli_writes_a_gif_of_the_frames_asked_for(run_dir, tmp_path):
     assert os.listdir(tmp_path) == ["run.gif"]
 
 
+# .ci/run installs ffmpeg when it is missing and stops if it cannot, so there this runs.
+@pytest.mark.skipif(shutil.which("ffprobe") is None, reason="ffmpeg not installed (CI has it)")
 def test_mp4_frames_go_to_ffmpeg(run_dir, tmp_path):
-    # This machine has no ffmpeg: a stand-in records its arguments and the raw frames.
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    log = tmp_path / "ffmpeg_args.json"
-    fake = bin_dir / "ffmpeg"
-    fake.write_text(
-        textwrap.dedent(f"""\
-        #!{sys.executable}
-        import json, sys
-        args = sys.argv[1:]
-        data = sys.stdin.buffer.read()
-        open(args[-1], "wb").write(data)
-        open({str(log)!r}, "w").write(json.dumps(args))
-    """)
-    )
-    fake.chmod(0o755)
+    # A real MP4 through the real ffmpeg, read back by decoding it (as tests/test_animation.py).
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     mp4 = out_dir / "run.mp4"
-    env = _env(PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
     proc = _cli(
         "animate",
         str(run_dir),
@@ -199,15 +186,21 @@ def test_mp4_frames_go_to_ffmpeg(run_dir, tmp_path):
         str(WIDTH),
         "--height",
         str(HEIGHT),
-        env=env,
     )
     assert proc.returncode == 0, proc.stderr
-    args = json.loads(log.read_text())
-    assert args[args.index("-s") + 1] == f"{WIDTH}x{HEIGHT}"
-    assert args[args.index("-framerate") + 1] == "10"
-    pixel_format = args[args.index("-pix_fmt") + 1]
-    channels = {"rgba": 4, "rgb24": 3, "argb": 4}[pixel_format]
-    assert mp4.stat().st_size == 4 * WIDTH * HEIGHT * channels
+    assert "4 frames written" in proc.stderr
+    probe = subprocess.run(
+        ["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0", "-of", "json"]
+        + ["-show_entries", "stream=width,height,r_frame_rate,nb_read_frames", str(mp4)],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=60,
+    )
+    (info,) = json.loads(probe.stdout)["streams"]
+    assert int(info["nb_read_frames"]) == 4
+    assert (info["width"], info["height"]) == (WIDTH, HEIGHT)
+    assert info["r_frame_rate"] == "10/1"
     assert os.listdir(out_dir) == ["run.mp4"]
 
 

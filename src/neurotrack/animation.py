@@ -266,7 +266,8 @@ def animate(
         Upper bound on the frame count.
     width, height : int, optional
         Frame size, pixels, for the MuJoCo engine only (default
-        :data:`neurotrack.render.DEFAULT_WIDTH` × :data:`neurotrack.render.DEFAULT_HEIGHT`).
+        :data:`neurotrack.render.DEFAULT_WIDTH` × :data:`neurotrack.render.DEFAULT_HEIGHT`);
+        even for ``.mp4``.
 
     Returns
     -------
@@ -278,7 +279,8 @@ def animate(
     ValueError
         For another engine, another suffix, ``.mp4`` without ffmpeg, a non-positive
         ``fps``, ``duration`` or ``max_frames``, a frame size with the matplotlib engine,
-        or (MuJoCo) a frame larger than the offscreen buffer.
+        or (MuJoCo) a frame larger than the offscreen buffer or, for ``.mp4``, of an odd
+        width or height.
     ImportError
         For the MuJoCo engine without the ``mujoco`` package.
     neurotrack.render.RenderError
@@ -295,15 +297,16 @@ def animate(
     writer = animation_writer(out.suffix.lower(), fps)
     rows = frame_rows(result.data.shape[0], fps=fps, duration=duration, max_frames=max_frames)
     if engine == "mujoco":
-        render.write_replay(
-            result,
-            out,
-            rows,
-            writer,
-            fps=fps,
-            width=render.DEFAULT_WIDTH if width is None else width,
-            height=render.DEFAULT_HEIGHT if height is None else height,
-        )
+        width = render.DEFAULT_WIDTH if width is None else width
+        height = render.DEFAULT_HEIGHT if height is None else height
+        if out.suffix.lower() == ".mp4" and (width % 2 or height % 2):
+            # ffmpeg's H.264 in yuv420p halves the chroma resolution; matplotlib's
+            # writer would crop an odd frame by a pixel without a word.
+            raise ValueError(
+                f"width {width} x height {height}: an .mp4 frame needs an even width and "
+                "height (ffmpeg's H.264 encoding)"
+            )
+        render.write_replay(result, out, rows, writer, fps=fps, width=width, height=height)
     else:
         _write_plan_view(result, out, rows, writer)
     return int(rows.size)
