@@ -1,13 +1,20 @@
 """Batches: every run equals the single run of its seed, bit for bit, for any N and thread
-count; decimated series; argument checks."""
+count; decimated series; argument checks (seeds are integers 0 <= seed < 2**63, nothing is
+truncated)."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from neurotrack import load_scenario, simulate
-from neurotrack.batch import METRIC_NAMES, simulate_batch
+from neurotrack.batch import METRIC_NAMES, SEED_LIMIT, check_seeds, simulate_batch
+from neurotrack.errors import InputError
+from neurotrack.scenario import with_overrides
 
 
 def _single(scenario, seed):
@@ -145,3 +152,75 @@ def test_overrides_keep_unset_settings_unset():
     r = _single(variant, 0)
     assert np.isfinite(r["z_x"]).all()  # a pose reading every step
     np.testing.assert_array_equal(batch.nees[0], r["nees"])
+
+
+RANGE = "0 <= seed < 2**63"
+
+
+@pytest.mark.parametrize(
+    "seeds, needle",
+    [
+        ([1.5], r"seeds\[0\] = 1.5"),
+        ([0, 2.0], r"seeds\[1\] = 2.0"),
+        ([-1], r"seeds\[0\] = -1"),
+        ([2**63], r"seeds\[0\] = 9223372036854775808"),
+        ([10**5000], r"seeds\[0\] = an integer of 16610 bits"),
+        ([True], r"seeds\[0\] = True"),
+        ([float("nan")], r"seeds\[0\] = nan"),
+        ([0, "1"], r"seeds\[1\] = '1'"),
+        (np.array([1.0]), "got an array of float64"),
+        (np.array([2**63], dtype=np.uint64), r"seeds\[0\] = 9223372036854775808"),
+        (np.array([[1]]), r"shape \(1, 1\)"),
+        ("12", "got '12'"),
+        (7, "got 7"),
+        ([], "non-empty"),
+    ],
+)
+def test_bad_seeds_are_refused_with_the_range(scenario, seeds, needle):
+    with pytest.raises(InputError, match=needle) as info:
+        simulate_batch(scenario, seeds=seeds)
+    assert "seeds" in str(info.value) and RANGE in str(info.value)
+
+
+@given(st.integers(-(2**70), 2**70) | st.sampled_from([0, 1, SEED_LIMIT - 1, SEED_LIMIT]))
+def test_a_seed_is_taken_exactly_or_refused(seed):
+    if 0 <= seed < SEED_LIMIT:
+        for given_as in ([seed], np.array([seed], dtype=np.int64), [np.uint64(seed)]):
+            out = check_seeds(given_as)
+            assert out.dtype == np.int64 and int(out[0]) == seed
+    else:
+        with pytest.raises(InputError, match=re.escape(RANGE)):
+            check_seeds([seed])
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True) | st.booleans())
+def test_a_float_or_bool_seed_is_never_truncated(seed):
+    with pytest.raises(InputError, match=re.escape(RANGE)):
+        check_seeds([0, seed])
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"n_runs": 1.5}, "n_runs"),
+        ({"n_runs": True}, "n_runs"),
+        ({"n_runs": 2, "keep_every": 2.5}, "keep_every"),
+        ({"n_runs": 2, "threads": 0}, "threads"),
+        ({"seeds": [0], "threads": "2"}, "threads"),
+    ],
+)
+def test_other_bad_arguments_name_the_argument(scenario, kwargs, key):
+    with pytest.raises(InputError, match=rf"^{key} must be an integer >= 1"):
+        simulate_batch(scenario, **kwargs)
+
+
+def test_the_largest_seeds_run_as_their_single_runs(scenario):
+    top = with_overrides(scenario, {"sim.seed": SEED_LIMIT - 2})
+    batch = simulate_batch(top, n_runs=2)
+    assert batch.seeds.tolist() == [SEED_LIMIT - 2, SEED_LIMIT - 1]
+    assert np.array_equal(
+        batch.metrics[1], _vector(_single(scenario, SEED_LIMIT - 1).metrics()), equal_nan=True
+    )
+    with pytest.raises(InputError, match=rf"n_runs = 3 from sim.seed = {SEED_LIMIT - 2}") as info:
+        simulate_batch(top, n_runs=3)
+    assert RANGE in str(info.value)

@@ -115,3 +115,26 @@ def test_cli_compare_json_and_errors(tmp_path):
     assert bad.exit_code == 2
     assert "allowed: bioinspired, conventional" in bad.output
     assert "Traceback" not in bad.output and not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [("controllers", "lqr"), ("estimators", "ukf"), ("plants", "ideal"), ("controllers", "x")],
+)
+def test_a_bare_string_is_refused_not_split_into_letters(key, value):
+    with pytest.raises(ScenarioError, match=rf"^{key}: expected a list of names") as info:
+        compare(load_scenario("report"), **{key: value})
+    assert f"{key}=[{value!r}]" in str(info.value)
+
+
+@pytest.mark.parametrize("value", [3, ["lqr", 3], [None], {"lqr": 1}])
+def test_names_must_be_a_sequence_of_strings(value):
+    with pytest.raises(ScenarioError, match=r"^controllers: expected a list of names \(str\)"):
+        variants(load_scenario("report"), controllers=value)
+
+
+def test_a_changed_scenario_is_validated_again():
+    base = load_scenario("report")
+    bad = base.model_copy(update={"robot": base.robot.model_copy(update={"mass": -1.0})})
+    with pytest.raises(ScenarioError, match=r"robot\.mass"):
+        compare(bad, controllers=["bioinspired", "conventional"])

@@ -1,8 +1,10 @@
-"""The closed loop: convergence, Lyapunov decrease, error dynamics, velocity jump, determinism."""
+"""The closed loop: convergence, Lyapunov decrease, error dynamics, velocity jump, determinism;
+the scenario validated again before a run."""
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -10,7 +12,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from neurotrack import load_scenario, simulate
+from neurotrack.batch import simulate_batch
 from neurotrack.control.tracking_error import error_rates, tracking_error
+from neurotrack.errors import InputError
+from neurotrack.scenario import ScenarioError, StabilityWarning, scenario_to_toml
 
 IDEAL = {"estimator.kind": "oracle", "noise.enabled": False}
 
@@ -176,3 +181,55 @@ def test_logged_errors_are_the_controllers_view():
     np.testing.assert_array_equal(
         e, r.data[:, [r.columns.index(c) for c in ("e_d", "e_l", "e_theta")]]
     )
+
+
+def _changed(scenario, section: str, **values):
+    """``scenario`` with ``section``'s fields replaced, as model_copy does: no validation."""
+    part = getattr(scenario, section).model_copy(update=values)
+    return scenario.model_copy(update={section: part})
+
+
+@pytest.mark.parametrize(
+    "section, values, key",
+    [
+        ("robot", {"mass": -1.0}, "robot.mass"),
+        ("robot", {"wheel_radius": float("nan")}, "robot.wheel_radius"),
+        ("sim", {"dt": "0.01"}, "sim.dt"),
+        ("sim", {"seed": -1}, "sim.seed"),
+        ("controller", {"kind": "fuzzy"}, "controller.kind"),
+    ],
+)
+def test_a_scenario_changed_after_validation_is_refused_as_its_file_would_be(
+    tmp_path, section, values, key
+):
+    bad = _changed(load_scenario("report", overrides={"sim.duration": 1.0}), section, **values)
+    path = tmp_path / "bad.toml"
+    path.write_text(scenario_to_toml(bad), encoding="utf-8")
+    with pytest.raises(ScenarioError) as from_file:
+        load_scenario(path)
+    for call in (lambda: simulate(bad), lambda: simulate_batch(bad, n_runs=2)):
+        with pytest.raises(ScenarioError) as info:
+            call()
+        first, *problems = str(info.value).splitlines()
+        assert first.startswith(("simulate: scenario 'report'", "simulate_batch: scenario"))
+        assert any(line.strip().startswith(f"{key}:") for line in problems)
+        # The same problems, word for word, as the file of the same contents.
+        assert problems == str(from_file.value).splitlines()[1:]
+
+
+def test_validating_again_neither_warns_again_nor_changes_the_run():
+    with pytest.warns(StabilityWarning):
+        scenario = load_scenario("report", overrides={"sim.duration": 1.0, "controller.b1": 0.5})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = simulate(scenario)
+    assert caught == []
+    assert result.scenario == scenario
+    # A valid copy made with model_copy runs as the scenario it equals.
+    copy = _changed(scenario, "robot", mass=scenario.robot.mass)
+    assert simulate(copy).data.tobytes() == result.data.tobytes()
+
+
+def test_something_else_than_a_scenario_is_refused():
+    with pytest.raises(InputError, match="simulate: scenario must be a neurotrack.Scenario"):
+        simulate("report")

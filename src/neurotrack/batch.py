@@ -12,7 +12,7 @@ or the machine, and memory is O(N) plus one log per thread.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -20,6 +20,7 @@ import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
 from numba.typed import List
 
+from neurotrack.errors import InputError
 from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_METRICS
 from neurotrack.loop import LoopInputs, run_loop
 from neurotrack.lowering import kernel_inputs
@@ -27,12 +28,83 @@ from neurotrack.metrics import metric_vector
 from neurotrack.params import CONTROLLER, is_external
 from neurotrack.scenario import Scenario, with_overrides
 from neurotrack.sensors import draw_noise, noise_generators
-from neurotrack.simulate import SimulationError, simulate
+from neurotrack.simulate import SimulationError, revalidate, simulate
 
-__all__ = ["METRIC_NAMES", "BatchResult", "simulate_batch"]
+__all__ = ["METRIC_NAMES", "SEED_LIMIT", "BatchResult", "check_seeds", "simulate_batch"]
 
 CHUNK = 4096
 """Robots per compiled call (bounds the memory held by their random generators)."""
+
+SEED_LIMIT = 2**63
+"""Seeds are integers 0 <= seed < SEED_LIMIT: a batch holds them as int64."""
+
+_SEED_RANGE = "0 <= seed < 2**63"
+
+
+def _show(value) -> str:
+    """A value for a message, short (an int of thousands of digits has no repr)."""
+    if isinstance(value, int) and value.bit_length() > 128:
+        return f"an integer of {value.bit_length()} bits"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _is_integer(value) -> bool:
+    """An int or numpy integer, not a bool (which is an int to Python)."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def check_seeds(seeds) -> np.ndarray:
+    """Seeds as an int64 array, every one an integer in ``0 <= seed < SEED_LIMIT``.
+
+    Parameters
+    ----------
+    seeds : sequence of int or ndarray of integers
+        Not empty.  Floats (even ``2.0``), bools, NaN and strings are refused rather
+        than converted: ``1.5`` would otherwise run as seed 1.
+
+    Returns
+    -------
+    ndarray of int64, shape (N,)
+
+    Raises
+    ------
+    neurotrack.errors.InputError
+        Naming the first seed out of type or range, and the range allowed.
+    """
+    empty = f"seeds must be a non-empty list of integers {_SEED_RANGE}"
+    if isinstance(seeds, np.ndarray):
+        if seeds.ndim != 1:
+            raise InputError(
+                f"seeds must be a 1-d list of integers {_SEED_RANGE}, got an array of shape "
+                f"{seeds.shape}"
+            )
+        if seeds.dtype.kind in "iu":
+            bad = np.flatnonzero((seeds < 0) | (seeds >= SEED_LIMIT))
+            if bad.size:
+                i = int(bad[0])
+                raise InputError(f"seeds[{i}] = {int(seeds[i])}: a seed must be {_SEED_RANGE}")
+            if seeds.size == 0:
+                raise InputError(empty)
+            return np.asarray(seeds, dtype=np.int64)
+        if seeds.dtype.kind != "O":
+            raise InputError(f"seeds must be integers {_SEED_RANGE}, got an array of {seeds.dtype}")
+    elif isinstance(seeds, (str, bytes)) or not isinstance(seeds, Iterable):
+        raise InputError(f"seeds must be a list of integers {_SEED_RANGE}, got {_show(seeds)}")
+    values = list(seeds)
+    for i, seed in enumerate(values):
+        if not _is_integer(seed) or not 0 <= seed < SEED_LIMIT:
+            raise InputError(f"seeds[{i}] = {_show(seed)}: a seed must be an integer {_SEED_RANGE}")
+    if not values:
+        raise InputError(empty)
+    return np.asarray(values, dtype=np.int64)
+
+
+def _positive_int(name: str, value) -> int:
+    """``value`` if it is an integer >= 1, else an InputError naming ``name``."""
+    if not _is_integer(value) or value < 1:
+        raise InputError(f"{name} must be an integer >= 1 (got {_show(value)})")
+    return int(value)
 
 
 @njit(cache=True, parallel=True)
@@ -190,14 +262,17 @@ def simulate_batch(
     Parameters
     ----------
     scenario : neurotrack.scenario.Scenario
+        Validated again first (:func:`neurotrack.simulate.revalidate`).
     seeds : sequence of int, optional
-        Each run's seed (≥ 0).
+        Each run's seed, an integer ``0 <= seed < 2**63`` (:data:`SEED_LIMIT`;
+        :func:`check_seeds`).
     n_runs : int, optional
-        Without ``seeds``: run seeds ``sim.seed``, ``sim.seed + 1``, … ``sim.seed + n_runs - 1``.
+        Without ``seeds``: run seeds ``sim.seed``, ``sim.seed + 1``, … ``sim.seed + n_runs - 1``
+        (the last one below :data:`SEED_LIMIT`).
     keep_every : int, optional
         Also keep every k-th row of each run's position error and NEES.
     threads : int, optional
-        numba threads for the loop over robots (default: numba's, all cores).
+        numba threads for the loop over robots, >= 1 (default: numba's, all cores).
     overrides : sequence of mapping, optional
         One mapping of dotted keys per run (``{"controller.c1": 3.0}``), applied to the
         scenario for that run; its keys become columns of :meth:`BatchResult.to_pandas`.
@@ -210,23 +285,31 @@ def simulate_batch(
 
     Raises
     ------
-    ValueError
-        Neither or both of ``seeds`` and ``n_runs``; a negative seed; ``n_runs`` or
-        ``keep_every`` < 1; ``overrides`` of another length than the runs.
+    neurotrack.errors.InputError
+        Neither or both of ``seeds`` and ``n_runs``; a seed that is not an integer in
+        ``0 <= seed < 2**63``; ``n_runs``, ``keep_every`` or ``threads`` not an integer
+        >= 1; ``overrides`` of another length than the runs.
     neurotrack.scenario.ScenarioError
-        An override that does not fit the schema.
+        The scenario is not valid (changed after validation), or an override does not
+        fit the schema.
     """
+    scenario = revalidate(scenario, "simulate_batch")
     if (seeds is None) == (n_runs is None):
-        raise ValueError("give either seeds or n_runs")
+        raise InputError("simulate_batch: give either seeds or n_runs")
     if n_runs is not None:
-        if n_runs < 1:
-            raise ValueError(f"n_runs must be >= 1 (got {n_runs})")
-        seeds = int(scenario.sim.seed) + np.arange(n_runs, dtype=np.int64)
-    seeds = np.asarray(seeds, dtype=np.int64)
-    if seeds.ndim != 1 or seeds.size == 0 or (seeds < 0).any():
-        raise ValueError("seeds must be a non-empty list of integers >= 0")
-    if keep_every is not None and keep_every < 1:
-        raise ValueError(f"keep_every must be >= 1 (got {keep_every})")
+        n_runs = _positive_int("n_runs", n_runs)
+        first = int(scenario.sim.seed)
+        if first + n_runs > SEED_LIMIT:
+            raise InputError(
+                f"n_runs = {n_runs} from sim.seed = {first} reaches seed {first + n_runs - 1}: "
+                f"a seed must be {_SEED_RANGE}"
+            )
+        seeds = first + np.arange(n_runs, dtype=np.int64)
+    seeds = check_seeds(seeds)
+    if keep_every is not None:
+        keep_every = _positive_int("keep_every", keep_every)
+    if threads is not None:
+        threads = _positive_int("threads", threads)
     if overrides is not None:
         return _batch_with_overrides(scenario, seeds, keep_every, threads, list(overrides))
     if scenario.plant.kind != "ideal" or is_external(CONTROLLER.code(scenario.controller.kind)):
@@ -313,7 +396,7 @@ def _batch_one_by_one(scenario, seeds, keep_every, threads) -> BatchResult:
 
 def _batch_with_overrides(scenario, seeds, keep_every, threads, overrides) -> BatchResult:
     if len(overrides) != seeds.size:
-        raise ValueError(
+        raise InputError(
             f"overrides must hold one mapping per run: {len(overrides)} for {seeds.size} runs"
         )
     groups: dict[str, list[int]] = {}

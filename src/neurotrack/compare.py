@@ -67,8 +67,19 @@ class Comparison:
 
 
 def _names(values: Sequence[str] | None, allowed: Sequence[str], key: str) -> list[str | None]:
+    """The names of one axis, checked: ``[None]`` for an axis not given."""
     if values is None:
         return [None]
+    # A bare string is a sequence of one-letter names; say what was meant instead.
+    if isinstance(values, (str, bytes)):
+        raise ScenarioError(
+            f"{key}: expected a list of names, e.g. {key}=[{values!r}], not the string "
+            f"{values!r}; allowed: {', '.join(allowed)}"
+        )
+    if not isinstance(values, Sequence) or not all(isinstance(v, str) for v in values):
+        raise ScenarioError(
+            f"{key}: expected a list of names (str), got {values!r}; allowed: {', '.join(allowed)}"
+        )
     values = [v.strip() for v in values]
     if not values or any(not v for v in values):
         raise ScenarioError(f"{key}: expected a comma-separated list of {', '.join(allowed)}")
@@ -102,8 +113,9 @@ def variants(
     Raises
     ------
     ScenarioError
-        Unknown names, an empty list, neither axis given, or a variant that is not a
-        valid scenario (e.g. the oracle-only kinematic mode with a UKF).
+        Unknown names, an empty list, a bare string or anything else than a sequence of
+        strings, neither axis given, or a variant that is not a valid scenario (e.g. the
+        oracle-only kinematic mode with a UKF).
     """
     if controllers is None and estimators is None and plants is None:
         raise ScenarioError(
@@ -147,6 +159,11 @@ def compare(
     Returns
     -------
     Comparison
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`variants`.
     """
     results = {}
     for label, variant in variants(scenario, controllers, estimators, plants).items():

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import importlib
 import math
+import threading
+import warnings
 
 import numpy as np
 
@@ -23,10 +25,58 @@ from neurotrack.lowering import kernel_inputs
 from neurotrack.params import PLANT, PLANT_MUJOCO, PYTHON, is_external
 from neurotrack.plants.mujoco import build_plant
 from neurotrack.result import Result
+from neurotrack.scenario import PlantWarning, Scenario, StabilityWarning, validate_scenario
 
 
 class SimulationError(RunError):
     """The closed loop produced a non-finite state (a diverging run)."""
+
+
+# catch_warnings swaps the process-wide filter list: two threads re-validating at once could
+# restore each other's list and leave the warnings ignored for good.
+_QUIET = threading.Lock()
+
+
+def revalidate(scenario, caller: str) -> Scenario:
+    """The scenario validated again, as a file of the same contents would be.
+
+    A :class:`Scenario` is frozen but not sealed: ``model_copy(update=...)`` builds one
+    without validation (a negative mass, a string for a number).  Dumping and validating
+    it again costs about 50 µs for the presets, against milliseconds to minutes for a
+    run.  The warnings of validation (:class:`StabilityWarning`, :class:`PlantWarning`)
+    were given when the scenario was first loaded and are not repeated.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    caller : str
+        The function asking, for the message (``"simulate"``).
+
+    Returns
+    -------
+    Scenario
+        Equal to ``scenario`` when it is valid.
+
+    Raises
+    ------
+    neurotrack.errors.InputError
+        ``scenario`` is not a :class:`Scenario`.
+    neurotrack.scenario.ScenarioError
+        It is not valid: the message of :func:`neurotrack.scenario.validate_scenario`,
+        one line per key.
+    """
+    if not isinstance(scenario, Scenario):
+        raise InputError(
+            f"{caller}: scenario must be a neurotrack.Scenario (from load_scenario), "
+            f"got {type(scenario).__name__}"
+        )
+    # warnings=False: a value of the wrong type is reported by validation, not as
+    # pydantic's serialisation warning.
+    data = scenario.model_dump(warnings=False)
+    with _QUIET, warnings.catch_warnings():
+        warnings.simplefilter("ignore", StabilityWarning)
+        warnings.simplefilter("ignore", PlantWarning)
+        return validate_scenario(data, f"{caller}: scenario {scenario.name!r}")
 
 
 def controller_for(scenario) -> Controller:
@@ -122,7 +172,8 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     Parameters
     ----------
     scenario : neurotrack.scenario.Scenario
-        A validated scenario (see :func:`neurotrack.load_scenario`).
+        A scenario (see :func:`neurotrack.load_scenario`); validated again first
+        (:func:`revalidate`), so one changed with ``model_copy`` is checked as a file.
     controller : Controller, optional
         A Python controller to run instead of ``controller.kind``'s law (the scenario's
         ``controller.rate`` and ``hold`` still apply); see ``neurotrack.control.protocol``.
@@ -134,6 +185,8 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
 
     Raises
     ------
+    neurotrack.scenario.ScenarioError
+        If the scenario is not valid (changed after validation).
     SimulationError
         If the state becomes non-finite (the loop diverged: gains too high for
         ``sim.dt``, or a torque limit too low to hold the robot); on the MuJoCo plant also
@@ -141,6 +194,7 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     ImportError
         ``plant.kind = "mujoco"`` without the ``mujoco`` package.
     """
+    scenario = revalidate(scenario, "simulate")
     physics = None
     if PLANT.code(scenario.plant.kind) == PLANT_MUJOCO:
         physics = build_plant(scenario)
