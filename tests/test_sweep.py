@@ -26,6 +26,7 @@ from neurotrack.experiments import (
 )
 from neurotrack.io.experiments import write_sweep as run_sweep
 from neurotrack.layout import METRIC_NAMES as METRICS
+from neurotrack.outputs import OutputError
 from neurotrack.scenario import ScenarioError
 
 # Six cells whose settings change the results; 64 runs of 5000 steps per cell make a cell
@@ -278,7 +279,7 @@ def test_other_sweep_in_the_directory_is_refused(reference, tmp_path):
     assert {p: p.stat().st_mtime_ns for p in reference.rglob("*")} == before
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
-    with pytest.raises(SweepError, match="not a sweep directory"):
+    with pytest.raises(OutputError, match=r"is not a sweep .* \(notes.txt\)"):
         run_sweep(plan_sweep("report", {"controller.c2": (5,)}, 2), tmp_path / "other")
 
 
