@@ -66,7 +66,10 @@ CASES = {
         ["initial.twist[1]", "expected a number"],
     ),
     **{
-        f"non-positive {key}": (lambda d, key=key, v=v: ["--set", f"{key}={v}"], [key, "> 0"])
+        f"non-positive {key}": (
+            lambda d, key=key, v=v: ["--set", f"{key}={v}"],
+            [key, "in [1e-06, "],
+        )
         for key, v in [
             ("robot.mass", "0"),
             ("robot.mass", "-10.0"),
@@ -127,7 +130,7 @@ CASES = {
     ),
     "negative sensor std": (
         lambda d: ["--set", "sensors.v_std=-0.1"],
-        ["sensors.v_std", ">= 0", "-0.1"],
+        ["sensors.v_std", "in [0, 1e+06]", "-0.1"],
     ),
     "pose rate not a whole number of steps": (
         lambda d: ["--set", "sensors.pose_rate=30.0"],
@@ -135,7 +138,7 @@ CASES = {
     ),
     "dropout above 1": (
         lambda d: ["--set", "sensors.pose_dropout=1.5"],
-        ["sensors.pose_dropout", "<= 1"],
+        ["sensors.pose_dropout", "in [0, 1]"],
     ),
     "unknown estimator kind": (
         lambda d: ["--set", "estimator.kind=kalman"],
@@ -143,7 +146,7 @@ CASES = {
     ),
     "gate probability of 1": (
         lambda d: ["--set", "estimator.gate_probability=1.0"],
-        ["estimator.gate_probability", "< 1"],
+        ["estimator.gate_probability", "in (0, 1)"],
     ),
     "noise switch not a boolean": (
         lambda d: ["--set", "noise.enabled=maybe"],
@@ -196,7 +199,7 @@ def test_message_starts_with_the_file(tmp_path):
     assert proc.returncode == 2
     first, *rest = proc.stderr.splitlines()
     assert first == f"error: {path}: invalid scenario"
-    assert rest == ["  robot.mass: must be > 0 (got -1.0)"]
+    assert rest == ["  robot.mass: must be in [1e-06, 1e+06] (got -1.0)"]
 
 
 def test_usage_error_exits_2_without_traceback(tmp_path):

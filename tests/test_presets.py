@@ -223,7 +223,7 @@ def test_validate_file_accepts_every_preset_file(name, tmp_path):
 @pytest.mark.parametrize(
     "text, key, problem",
     [
-        ("[robot]\nmass = -1.0\n", "robot.mass", "must be > 0"),
+        ("[robot]\nmass = -1.0\n", "robot.mass", "must be in [1e-06, 1e+06]"),
         ("[robot]\nmas = 10.0\n", "robot.mas", "unknown key (did you mean 'mass'?)"),
         ("[sim]\nseed = 1.5\n", "sim.seed", "expected an integer"),
         ('[reference]\nkind = "spiral"\n', "reference.kind", "unknown kind"),
@@ -358,15 +358,15 @@ KINDS = "one of: " + ", ".join(
 @pytest.mark.parametrize(
     "heading, key, kind, constraint",
     [
-        ("## [robot]", "mass", "number", "> 0"),
-        ("## [robot]", "torque_limit", "number", "> 0"),
-        ("## [initial]", "pose", "list of 3 numbers", "—"),
+        ("## [robot]", "mass", "number", "in [1e-06, 1e+06]"),
+        ("## [robot]", "torque_limit", "number", "in [1e-06, 1e+06]"),
+        ("## [initial]", "pose", "list of 3 numbers", "each in [-1e+06, 1e+06]"),
         ("## [controller]", "kind", KINDS, "kinematic loop"),
-        ("## [estimator]", "alpha", "number", "in (0, 1]"),
+        ("## [estimator]", "alpha", "number", "in [0.001, 1]"),
         ("## [estimator]", "kappa", "number", "3 + κ > 0"),
         ("## [estimator]", "kf_q", "2×2 matrix", "symmetric, positive semi-definite"),
         ("## [estimator]", "pose_r", "3×3 matrix", "symmetric, positive definite"),
-        ("## [estimator]", "initial_pose_std", "list of 3 numbers", "each ≥ 0"),
+        ("## [estimator]", "initial_pose_std", "list of 3 numbers", "each in [0, 1e+06]"),
         ("## [estimator]", "gate_probability", "number", "in (0, 1)"),
         ("## [sensors]", "pose_rate", 'number or `"none"`', "whole number of steps"),
         ("## [sensors]", "pose_dropout", "number", "in [0, 1]"),

@@ -13,8 +13,13 @@ from hypothesis import strategies as st
 from pydantic import BaseModel, ValidationError
 
 from neurotrack.scenario import (
+    ALPHA_MIN,
+    MAGNITUDE_MAX,
     MAX_STEPS,
     NONE_WORD,
+    POSITIVE_MIN,
+    SEED_LIMIT,
+    SPREAD_MIN,
     CircleReference,
     ControllerConfig,
     DisturbanceConfig,
@@ -226,8 +231,9 @@ def test_toml_writes_every_field_and_omits_none():
     assert "pose = [0.0, 0.0, 0.0]" in text
 
 
-positive = st.floats(min_value=1e-9, max_value=1e9, allow_nan=False, allow_infinity=False)
-finite = st.floats(allow_nan=False, allow_infinity=False)
+# The valid domain: positive quantities and coordinates within the schema's bounds.
+positive = st.floats(min_value=POSITIVE_MIN, max_value=MAGNITUDE_MAX)
+finite = st.floats(min_value=-MAGNITUDE_MAX, max_value=MAGNITUDE_MAX)
 
 
 @st.composite
@@ -237,7 +243,7 @@ def sim_configs(draw):
     return SimConfig(
         dt=dt,
         duration=dt * steps,
-        seed=draw(st.integers(min_value=0, max_value=2**63 - 1)),
+        seed=draw(st.integers(min_value=0, max_value=SEED_LIMIT - 1)),
         mode=draw(st.sampled_from(["dynamic", "kinematic"])),
         integrator=draw(st.sampled_from(["rk4", "euler"])),
     )
@@ -267,10 +273,15 @@ def scenarios(draw):
     std = st.floats(min_value=0.0, max_value=1e3)
     latency = st.integers(min_value=0, max_value=steps - 1)
     kinds = ["oracle"] if sim.mode == "kinematic" else ["ukf", "ekf", "oracle"]
+    alpha = draw(st.floats(min_value=ALPHA_MIN, max_value=1.0))
+    # The sigma-point spread alpha²(3 + kappa) must reach SPREAD_MIN.
+    kappa = st.floats(min_value=max(-3.0, SPREAD_MIN / alpha**2 - 3.0), max_value=1e3).filter(
+        lambda k: 3.0 + k > 0 and alpha**2 * (3.0 + k) >= SPREAD_MIN
+    )
     return Scenario(
-        name=draw(
-            st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", min_size=1, max_size=20)
-        ),
+        # A name starts with a letter or digit.
+        name=draw(st.sampled_from("abcxyz019"))
+        + draw(st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", max_size=19)),
         description=draw(st.text(max_size=50)),
         robot=draw(
             st.builds(
@@ -308,9 +319,9 @@ def scenarios(draw):
                 EstimatorConfig,
                 kind=st.sampled_from(kinds),
                 velocity_filter=st.sampled_from(["kf", "none"]),
-                alpha=st.floats(min_value=0.0, max_value=1.0, exclude_min=True),
+                alpha=st.just(alpha),
                 beta=st.floats(min_value=0.0, max_value=1e3),
-                kappa=st.floats(min_value=-3.0, max_value=1e3, exclude_min=True),
+                kappa=kappa,
                 kf_q=st.none() | psd_matrices(2),
                 kf_r=psd_matrices(2, definite=True),
                 pose_q=st.none() | psd_matrices(3),
@@ -486,8 +497,8 @@ def test_every_problem_is_listed_on_its_own_line():
     message = str(info.value)
     lines = message.splitlines()
     assert lines[0].startswith("case.toml")
-    assert "  robot.mass: must be > 0 (got -1.0)" in lines
-    assert "  robot.inertia: must be > 0 (got 0)" in lines
+    assert "  robot.mass: must be in [1e-06, 1e+06] (got -1.0)" in lines
+    assert "  robot.inertia: must be in [1e-06, 1e+06] (got 0)" in lines
     assert any(
         line.startswith("  robot.mas: unknown key") and "wheel_radius" in line for line in lines
     )
@@ -739,15 +750,15 @@ def test_a_2x2_matrix_is_accepted_exactly_when_its_eigenvalues_are_not_negative(
 
 def test_ukf_spread_parameters():
     for overrides, expected in [
-        ({"estimator.alpha": 0.0}, "estimator.alpha: must be > 0"),
-        ({"estimator.alpha": 1.5}, "estimator.alpha: must be <= 1"),
-        ({"estimator.beta": -1.0}, "estimator.beta: must be >= 0"),
+        ({"estimator.alpha": 0.0}, "estimator.alpha: must be in [0.001, 1]"),
+        ({"estimator.alpha": 1.5}, "estimator.alpha: must be in [0.001, 1]"),
+        ({"estimator.beta": -1.0}, "estimator.beta: must be in [0, 1e+06]"),
         ({"estimator.kappa": -3.0}, "estimator.kappa: must satisfy 3 + kappa > 0"),
         ({"estimator.kappa": -4}, "estimator.kappa"),
     ]:
         assert expected in message(overrides)
-    s = load_scenario("report", {"estimator.alpha": 1e-3, "estimator.kappa": -2.5})
-    assert (s.estimator.alpha, s.estimator.kappa) == (1e-3, -2.5)
+    s = load_scenario("report", {"estimator.alpha": 0.1, "estimator.kappa": -2.5})
+    assert (s.estimator.alpha, s.estimator.kappa) == (0.1, -2.5)
 
 
 @pytest.mark.parametrize("p", [0.0, 1.0, -0.5, 1.5])
@@ -773,7 +784,7 @@ def test_initial_estimate_shapes_and_stds(key, value, expected):
     text = message({key: value})
     assert key in text
     if expected is None:
-        assert "must be >= 0" in text
+        assert "must be in [0, 1e+06]" in text
     else:
         assert expected in text
 
@@ -810,13 +821,13 @@ PROBABILITY_KEYS = [
 
 @pytest.mark.parametrize("key", STD_KEYS)
 def test_negative_std_is_rejected(key):
-    assert f"  {key}: must be >= 0 (got -0.1)" in message({key: -0.1}).splitlines()
+    assert f"  {key}: must be in [0, 1e+06] (got -0.1)" in message({key: -0.1}).splitlines()
 
 
 @pytest.mark.parametrize("key", PROBABILITY_KEYS)
 def test_probabilities_outside_the_unit_interval_are_rejected(key):
-    assert f"  {key}: must be <= 1 (got 1.5)" in message({key: 1.5}).splitlines()
-    assert f"  {key}: must be >= 0 (got -0.1)" in message({key: -0.1}).splitlines()
+    assert f"  {key}: must be in [0, 1] (got 1.5)" in message({key: 1.5}).splitlines()
+    assert f"  {key}: must be in [0, 1] (got -0.1)" in message({key: -0.1}).splitlines()
 
 
 @pytest.mark.parametrize("key", PROBABILITY_KEYS)
@@ -878,7 +889,7 @@ def test_rates_not_giving_whole_steps_are_rejected(key, rate, dt, examples):
 
 
 def test_rate_must_be_positive():
-    assert "sensors.pose_rate: must be > 0" in message({"sensors.pose_rate": 0.0})
+    assert "sensors.pose_rate: must be in [1e-06, 1e+06]" in message({"sensors.pose_rate": 0.0})
 
 
 def test_pose_rate_none_means_every_step_and_round_trips(tmp_path):

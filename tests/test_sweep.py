@@ -148,7 +148,7 @@ GRID_ERRORS = {
         ["--grid", "robot.mass=10,heavy"],
         ["robot.mass=heavy", "robot.mass", "expected a number"],
     ),
-    "non-positive value": (["--grid", "robot.mass=10,0"], ["robot.mass", "> 0"]),
+    "non-positive value": (["--grid", "robot.mass=10,0"], ["robot.mass", "in [1e-06, 1e+06]"]),
     "unknown kind": (
         ["--grid", "controller.kind=bioinspired,fuzzy"],
         ["controller.kind", "fuzzy", "bioinspired", "conventional"],

@@ -52,6 +52,24 @@ def _unwrap(annotation: Any) -> tuple[Any, list[Any]]:
     return annotation, metadata
 
 
+def _value_bounds(
+    metadata: list[Any],
+) -> tuple[tuple[float, str] | None, tuple[float, str] | None]:
+    """The lower and upper bound among the constraints, each ``(value, bracket)`` or None.
+
+    The bracket is ``"["``/``"]"`` for an inclusive bound (ge, le) and ``"("``/``")"`` for a
+    strict one (gt, lt), as an interval is written.
+    """
+
+    def first(attr: str, bracket: str) -> tuple[float, str] | None:
+        return next(
+            ((getattr(m, attr), bracket) for m in metadata if getattr(m, attr, None) is not None),
+            None,
+        )
+
+    return first("ge", "[") or first("gt", "("), first("le", "]") or first("lt", ")")
+
+
 def _length_bounds(metadata: list[Any]) -> tuple[int | None, int | None]:
     """``(min_length, max_length)`` among the constraints, None where not set."""
     lo = next((m.min_length for m in metadata if hasattr(m, "min_length")), None)

@@ -6,7 +6,7 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
-from neurotrack.scenario.errors import ScenarioError
+from neurotrack.scenario.errors import ScenarioError, _one_line
 from neurotrack.scenario.overrides import _apply_overrides
 from neurotrack.scenario.presets import preset_text
 from neurotrack.scenario.schema import Scenario
@@ -16,16 +16,20 @@ from neurotrack.scenario.validation import validate_scenario
 
 def _read_file(path: Path) -> str:
     """A scenario file's text; ``ScenarioError`` naming the path if it cannot be read."""
+    shown = _one_line(str(path))
     try:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ScenarioError(f"{path}: file not found") from None
+        raise ScenarioError(f"{shown}: file not found") from None
     except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a directory, not a scenario file") from None
+        raise ScenarioError(f"{shown}: is a directory, not a scenario file") from None
     except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
+        raise ScenarioError(f"{shown}: not a UTF-8 text file ({exc.reason})") from None
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the file ({exc.strerror})") from None
+        raise ScenarioError(f"{shown}: cannot read the file ({exc.strerror})") from None
+    except ValueError:
+        # The operating system takes no path with a NUL character in it.
+        raise ScenarioError(f"{shown}: not a valid path (it contains a NUL character)") from None
 
 
 def _is_path(name_or_path: str | os.PathLike) -> bool:
@@ -69,7 +73,8 @@ def load_scenario(
     """
     if _is_path(name_or_path):
         path = Path(name_or_path)
-        source, stem = str(path), path.stem
+        # Every message starts with the source: a newline in a path must not split it.
+        source, stem = _one_line(str(path)), path.stem
         text = _read_file(path)
     else:
         stem = str(name_or_path)
@@ -77,7 +82,7 @@ def load_scenario(
         text = preset_text(stem)
     data = _parse_toml(text, source)
     data.setdefault("name", stem)
-    if overrides:
+    if overrides is not None:
         data = _apply_overrides(data, overrides, source)
     return validate_scenario(data, source)
 

@@ -21,10 +21,12 @@ from pydantic import BaseModel
 from neurotrack.scenario.errors import ScenarioError, _fmt
 from neurotrack.scenario.fields import _submodels, _tag
 from neurotrack.scenario.schema import CircleReference, Scenario
-from neurotrack.scenario.toml import parse_value
+from neurotrack.scenario.toml import _check_nesting, parse_value
 from neurotrack.scenario.validation import validate_scenario
 
-_INDEXED = re.compile(r"^(\w+)\[(\d+)\]$")
+# At most 18 digits, so that int() never meets a number too long to convert; a longer
+# index is no list entry, and validation reports the key as unknown.
+_INDEXED = re.compile(r"^(\w+)\[([0-9]{1,18})\]$")
 
 
 def split_assignment(item: str) -> tuple[str, str] | None:
@@ -98,11 +100,34 @@ def with_overrides(
     return validate_scenario(data, source)
 
 
+def _check_override_shape(overrides: object, source: str) -> None:
+    """``ScenarioError`` unless ``overrides`` maps dotted-key strings to values of sane depth.
+
+    The Python API takes any object here, so this says plainly what was expected rather
+    than failing on the first string method a key lacks.
+    """
+    if not isinstance(overrides, Mapping):
+        raise ScenarioError(
+            f"{source}: overrides must be a mapping of dotted keys to values, such as "
+            f'{{"robot.mass": 12.0}} (got {type(overrides).__name__} {_fmt(overrides)})'
+        )
+    for key, value in overrides.items():
+        if not isinstance(key, str):
+            raise ScenarioError(
+                f"{source}: override key {_fmt(key)} is a {type(key).__name__}; keys are "
+                'dotted names such as "robot.mass" or "controller.lqr.q[1]"'
+            )
+        _check_nesting(value, source, key)
+
+
 def _check_override_path(key: str, source: str) -> list[str]:
     """The parts of a dotted key; ``ScenarioError`` if it is malformed or sets into a value."""
     parts = key.split(".")
     if not all(parts):
-        raise ScenarioError(f"{source}: malformed override key {key!r}: expected section.key")
+        raise ScenarioError(
+            f"{source}: malformed override key {_fmt(key)}: expected a dotted name such as "
+            '"robot.mass"'
+        )
     models: list[type[BaseModel]] = [Scenario]
     for depth, part in enumerate(parts[:-1]):
         fields = [m.model_fields[part] for m in models if part in m.model_fields]
@@ -126,6 +151,7 @@ def _apply_overrides(
     Setting ``reference.kind`` to another kind than the tables' drops their other
     reference keys, so the new kind starts from its own defaults.
     """
+    _check_override_shape(overrides, source)
     data = copy.deepcopy(data)
     paths = {key: _check_override_path(key, source) for key in overrides}
     if any(parts[0] == "reference" for parts in paths.values()):
@@ -183,6 +209,8 @@ def _set_entry(
     entries = node[name] if name in node else _list_default(parts, key, source)
     if not isinstance(entries, list):
         raise ScenarioError(f"{source}: cannot set {key!r}: {name} is {_fmt(entries)}, not a list")
+    if not entries:
+        raise ScenarioError(f"{source}: cannot set {key!r}: {name} is empty; set it whole")
     if index >= len(entries):
         raise ScenarioError(
             f"{source}: cannot set {key!r}: {name} has {len(entries)} entries "

@@ -8,6 +8,7 @@ descriptions.
 from __future__ import annotations
 
 import inspect
+import textwrap
 from typing import Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel
@@ -15,15 +16,30 @@ from pydantic.fields import FieldInfo
 
 from neurotrack.scenario.fields import (
     _item_type,
+    _length_bounds,
     _list_words,
     _strip_none,
     _submodels,
     _tag,
     _unwrap,
+    _value_bounds,
 )
 from neurotrack.scenario.schema import (
     _ACCEPTS_NONE_WORD,
+    ALPHA_MIN,
+    COVARIANCE_MAX,
+    DT_MAX,
+    DT_MIN,
+    DURATION_MAX,
+    MAGNITUDE_MAX,
     MAX_STEPS,
+    MUJOCO_BODY_MIN,
+    NAME_MAX_BYTES,
+    POSITIVE_MIN,
+    SEED_LIMIT,
+    SPREAD_MIN,
+    TEXT_MAX,
+    VARIANCE_MIN,
     ActuatorConfig,
     ControllerConfig,
     DisturbanceConfig,
@@ -32,6 +48,7 @@ from neurotrack.scenario.schema import (
     Matrix2PD,
     Matrix3,
     Matrix3PD,
+    PlantConfig,
     PurePursuitConfig,
     Scenario,
     SensorsConfig,
@@ -39,9 +56,33 @@ from neurotrack.scenario.schema import (
     SimConfig,
     WaypointsReference,
 )
-from neurotrack.scenario.toml import toml_value
+from neurotrack.scenario.toml import NESTING_MAX, toml_value
 
-REFERENCE_DOC_INTRO = """\
+_LIMITS = textwrap.fill(
+    f"""\
+Every number is bounded, so that absurd values are refused by validation (and `neurotrack
+validate`) rather than met by the kernels or MuJoCo; a valid scenario may still diverge,
+which `run` reports. A quantity that must be positive (a mass, a
+length, a gain, a rate, a time) lies in [{POSITIVE_MIN:g}, {MAGNITUDE_MAX:g}] in SI units, any
+other number (a position, an angle, a force) in [{-MAGNITUDE_MAX:g}, {MAGNITUDE_MAX:g}], a
+covariance entry in [{-COVARIANCE_MAX:g}, {COVARIANCE_MAX:g}] (the variance of a std of
+{MAGNITUDE_MAX:g}). Beyond those: `sim.dt` in [{DT_MIN:g}, {DT_MAX:g}] s, `sim.duration` at
+most {DURATION_MAX:g} s and `duration / dt` at most {MAX_STEPS:,} steps; `sim.seed` below 2⁶²,
+so that the seeds batch commands derive from it (the seed plus the run index, plus
+1,000,000 for tuning's held-out runs, plus 2,000,000 for the tuned benchmark) fit in 64 bits;
+`estimator.alpha` at least {ALPHA_MIN:g} (see its row); the MuJoCo robot's wheels at least
+{MUJOCO_BODY_MIN:g} kg and kg·m². A `name` names the output directory, so it is letters,
+digits, `_ . + - ( )` and single spaces (no control characters), at most {NAME_MAX_BYTES} bytes;
+free text (`description`, `controller.spec`, `[tune]` entries) is at most {TEXT_MAX:,}
+characters. A file nests tables and lists at most {NESTING_MAX} levels deep, and its
+integers are 64-bit.
+""",
+    width=90,
+    break_long_words=False,
+    break_on_hyphens=False,
+)
+
+REFERENCE_DOC_INTRO = f"""\
 Every key of a scenario file has a dotted name, `section.key`: `robot.mass` is the key
 `mass` in the table `[robot]`. The same dotted names select what `--set` changes on the
 command line, and what the `overrides` mapping of `neurotrack.load_scenario` changes in
@@ -55,7 +96,8 @@ neurotrack run report --set sensors.pose_rate=none
 
 - VALUE is read as a TOML value (`12`, `0.01`, `[1.0, 2.0]`, `"text"`, `true`); a bare
   word is a string, so `--set controller.kind=conventional` needs no quotes.
-- A list or a matrix is set whole; there is no dotted name for one entry.
+- A list or a matrix is set whole, or one entry of a list by its index:
+  `--set controller.lqr.q[1]=3.0` keeps the other entries.
 - Setting `reference.kind` to another kind drops the other `[reference]` keys of the file,
   so the new kind starts from its own defaults below; set its keys in the same command.
 - A key whose default is set but that may be unset (its type says `or "none"`) is unset
@@ -69,12 +111,17 @@ A key left out takes the default listed here; a whole table left out takes the d
 all its keys. Units are SI and angles are in rad. "number" accepts an integer too
 (`3` for `3.0`); "integer" does not accept `3.0`. NaN and infinities are rejected
 everywhere. Where a description says "None", it means the key is unset (left out).
+
+{_LIMITS}
 """
 
 # Constraints that are checked by validators rather than field metadata, so that the
 # generated reference can list them. The test suite checks that each names a real field.
 _EXTRA_CONSTRAINTS: dict[tuple[type[BaseModel], str], str] = {
-    (EstimatorConfig, "kappa"): "3 + κ > 0",
+    (EstimatorConfig, "alpha"): f"α²(3 + κ) ≥ {SPREAD_MIN:g}",
+    (EstimatorConfig, "kappa"): f"3 + κ > 0; α²(3 + κ) ≥ {SPREAD_MIN:g}",
+    (SimConfig, "seed"): f"< 2⁶² = {SEED_LIMIT:,}",
+    (PlantConfig, "wheel_mass"): f"wheel mass and inertias ≥ {MUJOCO_BODY_MIN:g} (SI)",
     (SharpTurnReference, "turn_angle"): "0 < |turn_angle| ≤ π",
     (WaypointsReference, "points"): "consecutive points distinct",
     (SimConfig, "duration"): f"≥ dt; duration / dt ≤ {MAX_STEPS:,} steps",
@@ -86,21 +133,27 @@ _EXTRA_CONSTRAINTS: dict[tuple[type[BaseModel], str], str] = {
     (DisturbanceConfig, "frequency"): '> 0 when kind = `"sinusoid"`',
     (ControllerConfig, "b1"): "= d1 for the stability argument (else a warning)",
     (ControllerConfig, "d1"): "= b1 for the stability argument (else a warning)",
-    (Scenario, "name"): "non-empty, no path separators",
+    (Scenario, "name"): "letters, digits, `_ . + - ( )`, single spaces; starts with a letter or "
+    f"digit; ≤ {NAME_MAX_BYTES} bytes",
     (ControllerConfig, "kind"): 'the kinematic loop takes only `"bioinspired"`, `"conventional"`',
     (ControllerConfig, "rate"): "1/(rate·dt) a whole number of steps; unset in the kinematic loop",
     (ControllerConfig, "v_min"): "< v_max",
-    (ControllerConfig, "spec"): '`"module:Class"`',
+    (
+        ControllerConfig,
+        "spec",
+    ): f'`"module:Class"` of Python identifiers; ≤ {TEXT_MAX:,} characters',
     (PurePursuitConfig, "lookahead_min"): "≤ lookahead_max",
     (ActuatorConfig, "delay"): "a whole number of steps, shorter than the run",
     (ActuatorConfig, "wheel_speed_limit"): "needs robot.torque_limit",
 }
 
+_ENTRIES = f"entries in [{-COVARIANCE_MAX:g}, {COVARIANCE_MAX:g}]"
+_EIGENVALUES = f"eigenvalues ≥ {VARIANCE_MIN:g}"
 _MATRICES: list[tuple[Any, str, str]] = [
-    (Matrix2, "2×2 matrix", "symmetric, positive semi-definite"),
-    (Matrix2PD, "2×2 matrix", "symmetric, positive definite"),
-    (Matrix3, "3×3 matrix", "symmetric, positive semi-definite"),
-    (Matrix3PD, "3×3 matrix", "symmetric, positive definite"),
+    (Matrix2, "2×2 matrix", f"symmetric, positive semi-definite; {_ENTRIES}"),
+    (Matrix2PD, "2×2 matrix", f"symmetric, positive definite; {_ENTRIES}; {_EIGENVALUES}"),
+    (Matrix3, "3×3 matrix", f"symmetric, positive semi-definite; {_ENTRIES}"),
+    (Matrix3PD, "3×3 matrix", f"symmetric, positive definite; {_ENTRIES}; {_EIGENVALUES}"),
 ]
 
 
@@ -142,10 +195,7 @@ def _human_type(annotation: Any, metadata: list[Any]) -> str:
 
 def _bounds_text(metadata: list[Any]) -> str:
     """Numeric bounds from field metadata: "> 0", "≥ 0", "in [0, 1]", "in (0, 1)"."""
-    lo = next(((m.gt, "(") for m in metadata if getattr(m, "gt", None) is not None), None)
-    lo = lo or next(((m.ge, "[") for m in metadata if getattr(m, "ge", None) is not None), None)
-    hi = next(((m.lt, ")") for m in metadata if getattr(m, "lt", None) is not None), None)
-    hi = hi or next(((m.le, "]") for m in metadata if getattr(m, "le", None) is not None), None)
+    lo, hi = _value_bounds(metadata)
     if lo and hi:
         return f"in {lo[1]}{lo[0]:g}, {hi[0]:g}{hi[1]}"
     if lo:
@@ -153,6 +203,12 @@ def _bounds_text(metadata: list[Any]) -> str:
     if hi:
         return f"{'<' if hi[1] == ')' else '≤'} {hi[0]:g}"
     return ""
+
+
+def _text_length(annotation: Any, metadata: list[Any]) -> str:
+    """ "≤ N characters" for a string with a maximum length, else ""."""
+    _, hi = _length_bounds(metadata)
+    return f"≤ {hi:,} characters" if annotation is str and hi is not None else ""
 
 
 def _constraints(model: type[BaseModel], key: str, field: FieldInfo) -> str:
@@ -166,9 +222,12 @@ def _constraints(model: type[BaseModel], key: str, field: FieldInfo) -> str:
         bounds = _bounds_text(list(field.metadata) + more)
         if bounds:
             parts.append(bounds)
+        length = _text_length(inner, list(field.metadata) + more)
+        if length:
+            parts.append(length)
         if get_origin(inner) is list:
-            _, item_meta = _item_type(inner)
-            item_bounds = _bounds_text(item_meta)
+            item, item_meta = _item_type(inner)
+            item_bounds = _bounds_text(item_meta) or _text_length(item, item_meta)
             if item_bounds:
                 parts.append(f"each {item_bounds}")
     extra = _EXTRA_CONSTRAINTS.get((model, key))

@@ -22,14 +22,19 @@ string ``"none"``.
 
 The models are frozen and strict: a value of the wrong type is an error, never
 converted (an integer is accepted where a float is expected), and non-finite numbers
-are rejected. Checks that need several sections run on :class:`Scenario` once every
-section is valid on its own.
+are rejected. Every number is bounded, so that absurd values are refused here rather
+than met by the kernels or MuJoCo: a positive quantity lies in [:data:`POSITIVE_MIN`,
+:data:`MAGNITUDE_MAX`] SI, any other within ±:data:`MAGNITUDE_MAX`; the few exceptions
+(``sim.dt``, ``sim.seed``, ``estimator.alpha``, covariances) have their own constants.
+Checks that need several sections run on :class:`Scenario` once every section is valid
+on its own.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import re
 import warnings
 from collections.abc import Callable
 from typing import Annotated, Any, Literal, NamedTuple
@@ -66,11 +71,85 @@ from neurotrack.scenario.fields import _submodels, _tag
 MAX_STEPS = 5_000_000
 """Largest number of steps ``duration / dt`` a scenario may ask for (memory guard)."""
 
+MAGNITUDE_MAX = 1e6
+"""Largest magnitude of a physical quantity of a scenario, in SI units (m, s, kg, N, rad, Hz).
+
+With :data:`POSITIVE_MIN` it keeps every product and ratio the kernels and MuJoCo form
+(m·r², 1/(rate·dt), τ/(m·r), ...) finite and far from float64's range, while a robot's
+masses, lengths, speeds, gains and times fit many orders of magnitude inside."""
+
+POSITIVE_MIN = 1e-6
+"""Smallest value of a quantity that must be positive (a mass, a length, a gain, a rate), SI."""
+
+COVARIANCE_MAX = MAGNITUDE_MAX**2
+"""Largest magnitude of a covariance matrix entry: the variance of a std of MAGNITUDE_MAX."""
+
+VARIANCE_MIN = POSITIVE_MIN**2
+"""Smallest eigenvalue of a covariance whose inverse is used (a std of POSITIVE_MIN)."""
+
+DT_MIN, DT_MAX = POSITIVE_MIN, 1.0
+"""Range of ``sim.dt``, s."""
+
+DURATION_MAX = MAGNITUDE_MAX
+"""Longest ``sim.duration``, s (about 11.6 days)."""
+
+SEED_LIMIT = 2**62
+"""``sim.seed`` is below this (4,611,686,018,427,387,904), so that every seed a batch
+command derives from it (``seed + run index``, ``seed + 1,000,000 + i`` for tuning's
+held-out runs, ``seed + 2,000,000 + i`` for the tuned benchmark) fits in an int64."""
+
+ALPHA_MIN = 1e-3
+"""Smallest UKF ``estimator.alpha``.
+
+The weights scale like 1/(α²(n + κ)): W₀ = 1 - n/(α²(n + κ)) and Wᵢ = 1/(2α²(n + κ)),
+so the mean Σ Wᵢχᵢ loses about |x|·2⁻⁵²/(α²(n + κ)) to cancellation.  Measured on the
+``report`` preset (n = 3, κ = 0): α = 10⁻³ changes the pose-estimate RMSE by 2·10⁻⁷
+relative to α = 1, α = 10⁻⁷ by 15×, α = 10⁻⁸ gives an 11.6 m error and α <= 10⁻⁹ divides
+by zero.  Far from the origin the loss grows with |x|: a circle centred 10⁶ m away gives
+a pose-estimate RMSE 3 % above α = 1's at α = 10⁻³."""
+
+SPREAD_MIN = 3.0 * ALPHA_MIN**2
+"""Smallest α²(n + κ) = n + λ (n = 3): the spread of α = ALPHA_MIN with κ = 0."""
+
+NAME_MAX_BYTES = 100
+"""Longest ``name``, bytes of UTF-8: out/<name>-montecarlo and the temporary names next
+to it stay well below the 255 bytes a file name may have."""
+
+TEXT_MAX = 1000
+"""Longest free-text string of a scenario (``description``, ``controller.spec``, a
+``[tune]`` entry), characters."""
+
+MUJOCO_BODY_MIN = 1e-12
+"""Smallest mass (kg) and principal inertia (kg·m²) of a MuJoCo body: MuJoCo refuses a
+moving body below mjMINVAL = 1e-15, and this keeps a thousandfold margin."""
+
+# Short names for the bounds of the fields below.
+_MIN, _MAX = POSITIVE_MIN, MAGNITUDE_MAX
+
+_NAME = re.compile(r"[^\W_][\w.+()-]*(?: [\w.+()-]+)*")
+"""What a scenario ``name`` may be: words of letters, digits and ``_ . + - ( )``, starting
+with a letter or digit, separated by single spaces (``\\w`` is Unicode: any script)."""
+
+_Text = Annotated[str, Field(max_length=TEXT_MAX)]
+
+
+def _is_spec(spec: str) -> bool:
+    """Whether ``spec`` reads ``package.module:Class``, each part a Python identifier."""
+    module, sep, name = spec.partition(":")
+    return (
+        bool(sep)
+        and len(spec) <= TEXT_MAX
+        and name.isidentifier()
+        and all(part.isidentifier() for part in module.split("."))
+    )
+
+
 _CONFIG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
-Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
-Pose = Annotated[list[float], Field(min_length=3, max_length=3)]
-_Std = Annotated[float, Field(ge=0)]
+_Coordinate = Annotated[float, Field(ge=-_MAX, le=_MAX)]
+Vec2 = Annotated[list[_Coordinate], Field(min_length=2, max_length=2)]
+Pose = Annotated[list[_Coordinate], Field(min_length=3, max_length=3)]
+_Std = Annotated[float, Field(ge=0, le=_MAX)]
 StdTwist = Annotated[list[_Std], Field(min_length=2, max_length=2)]
 StdPose = Annotated[list[_Std], Field(min_length=3, max_length=3)]
 
@@ -109,8 +188,14 @@ def _check_covariance(n: int, definite: bool) -> Callable[[list[list[float]]], A
         # The model config rejects non-finite entries first; this guards the maths below.
         if not np.isfinite(a).all():
             raise ValueError(f"must be a symmetric {kind} {n}×{n} matrix of finite numbers")
+        largest = float(np.abs(a).max())
+        if largest > COVARIANCE_MAX:
+            raise ValueError(
+                f"must be a symmetric {kind} {n}×{n} matrix with entries in "
+                f"[{-COVARIANCE_MAX:g}, {COVARIANCE_MAX:g}]; the largest is {largest:.6g}"
+            )
         # Tolerances relative to the entries, so that covariances of any unit pass alike.
-        scale = max(1.0, float(np.abs(a).max()))
+        scale = max(1.0, largest)
         asymmetry = np.abs(a - a.T)
         if asymmetry.max() > 1e-12 * scale:
             i, j = np.unravel_index(int(asymmetry.argmax()), a.shape)
@@ -119,10 +204,10 @@ def _check_covariance(n: int, definite: bool) -> Callable[[list[list[float]]], A
                 f"[{i}][{j}] = {_fmt(float(a[i, j]))} but [{j}][{i}] = {_fmt(float(a[j, i]))}"
             )
         smallest = float(np.linalg.eigvalsh(a).min())
-        if definite and not smallest > 0:
+        if definite and not smallest >= VARIANCE_MIN:
             raise ValueError(
                 f"must be a symmetric {kind} {n}×{n} matrix (its inverse is used); its "
-                f"smallest eigenvalue is {smallest:.6g}"
+                f"smallest eigenvalue is {smallest:.6g}, and they must be >= {VARIANCE_MIN:g}"
             )
         if smallest < -1e-12 * scale:
             raise ValueError(
@@ -182,17 +267,24 @@ class RobotConfig(BaseModel):
 
     model_config = _CONFIG
 
-    mass: float = Field(10.0, gt=0, description="m, robot mass, kg")
+    mass: float = Field(10.0, ge=_MIN, le=_MAX, description="m, robot mass, kg")
     inertia: float = Field(
-        0.5, gt=0, description="I, yaw moment of inertia about the centre point C, kg·m²"
+        0.5,
+        ge=_MIN,
+        le=_MAX,
+        description="I, yaw moment of inertia about the centre point C, kg·m²",
     )
-    wheel_radius: float = Field(1.0, gt=0, description="r, driving-wheel radius, m")
+    wheel_radius: float = Field(1.0, ge=_MIN, le=_MAX, description="r, driving-wheel radius, m")
     half_track: float = Field(
-        1.0, gt=0, description="l, distance from the centre point C to each driving wheel, m"
+        1.0,
+        ge=_MIN,
+        le=_MAX,
+        description="l, distance from the centre point C to each driving wheel, m",
     )
     torque_limit: float | None = Field(
         None,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="per-wheel torque saturation |τ| <= torque_limit, N·m; unset: no limit",
     )
 
@@ -206,11 +298,11 @@ class CircleReference(BaseModel):
     model_config = _CONFIG
 
     kind: Literal["circle"] = Field("circle", description="reference shape")
-    radius: float = Field(2.0, gt=0, description="circle radius, m")
-    speed: float = Field(0.5, gt=0, description="path speed v_d, m/s")
+    radius: float = Field(2.0, ge=_MIN, le=_MAX, description="circle radius, m")
+    speed: float = Field(0.5, ge=_MIN, le=_MAX, description="path speed v_d, m/s")
     center: Vec2 = Field(default_factory=_zeros(2), description="circle centre [x, y], m")
     start_angle: float = Field(
-        0.0, description="polar angle of the start point about the centre, rad"
+        0.0, ge=-_MAX, le=_MAX, description="polar angle of the start point about the centre, rad"
     )
 
 
@@ -220,9 +312,9 @@ class Figure8Reference(BaseModel):
     model_config = _CONFIG
 
     kind: Literal["figure8"] = Field("figure8", description="reference shape")
-    amplitude_x: float = Field(2.0, gt=0, description="ax, half-width along x, m")
-    amplitude_y: float = Field(1.0, gt=0, description="ay, half-height along y, m")
-    period: float = Field(30.0, gt=0, description="T, time for one full figure, s")
+    amplitude_x: float = Field(2.0, ge=_MIN, le=_MAX, description="ax, half-width along x, m")
+    amplitude_y: float = Field(1.0, ge=_MIN, le=_MAX, description="ay, half-height along y, m")
+    period: float = Field(30.0, ge=_MIN, le=_MAX, description="T, time for one full figure, s")
     center: Vec2 = Field(default_factory=_zeros(2), description="centre [x, y], m")
 
 
@@ -233,8 +325,10 @@ class LineReference(BaseModel):
 
     kind: Literal["line"] = Field("line", description="reference shape")
     start: Vec2 = Field(default_factory=_zeros(2), description="start point [x, y], m")
-    heading: float = Field(0.0, description="direction of travel, rad from the x axis")
-    speed: float = Field(0.5, ge=0, description="path speed v_d, m/s; 0 = fixed set-point")
+    heading: float = Field(
+        0.0, ge=-_MAX, le=_MAX, description="direction of travel, rad from the x axis"
+    )
+    speed: float = Field(0.5, ge=0, le=_MAX, description="path speed v_d, m/s; 0 = fixed set-point")
 
 
 class SinusoidReference(BaseModel):
@@ -244,9 +338,9 @@ class SinusoidReference(BaseModel):
 
     kind: Literal["sinusoid"] = Field("sinusoid", description="reference shape")
     start: Vec2 = Field(default_factory=_zeros(2), description="start point [x, y], m")
-    speed: float = Field(0.5, gt=0, description="forward speed along x, m/s")
-    amplitude: float = Field(1.0, ge=0, description="lateral amplitude, m")
-    wavelength: float = Field(6.0, gt=0, description="distance along x per period, m")
+    speed: float = Field(0.5, ge=_MIN, le=_MAX, description="forward speed along x, m/s")
+    amplitude: float = Field(1.0, ge=0, le=_MAX, description="lateral amplitude, m")
+    wavelength: float = Field(6.0, ge=_MIN, le=_MAX, description="distance along x per period, m")
 
 
 class SharpTurnReference(BaseModel):
@@ -256,16 +350,18 @@ class SharpTurnReference(BaseModel):
 
     kind: Literal["sharp_turn"] = Field("sharp_turn", description="reference shape")
     start: Vec2 = Field(default_factory=_zeros(2), description="start point [x, y], m")
-    heading: float = Field(0.0, description="direction of the first leg, rad from the x axis")
-    speed: float = Field(0.5, gt=0, description="path speed v_d, m/s")
+    heading: float = Field(
+        0.0, ge=-_MAX, le=_MAX, description="direction of the first leg, rad from the x axis"
+    )
+    speed: float = Field(0.5, ge=_MIN, le=_MAX, description="path speed v_d, m/s")
     leg_length: float = Field(
-        4.0, gt=0, description="length of the straight leg before the turn, m"
+        4.0, ge=_MIN, le=_MAX, description="length of the straight leg before the turn, m"
     )
     turn_angle: float = Field(
         math.pi / 2,
         description="heading change of the turn, rad, 0 < |turn_angle| <= π; positive = left",
     )
-    turn_radius: float = Field(0.25, gt=0, description="radius of the turning arc, m")
+    turn_radius: float = Field(0.25, ge=_MIN, le=_MAX, description="radius of the turning arc, m")
 
     @field_validator("turn_angle")
     @classmethod
@@ -286,7 +382,7 @@ class WaypointsReference(BaseModel):
         min_length=2,
         description="waypoints [[x, y], ...], m; at least 2, consecutive points distinct",
     )
-    speed: float = Field(0.5, gt=0, description="path speed v_d, m/s")
+    speed: float = Field(0.5, ge=_MIN, le=_MAX, description="path speed v_d, m/s")
 
     @field_validator("points")
     @classmethod
@@ -329,8 +425,9 @@ class InitialConfig(BaseModel):
     twist: Vec2 = Field(default_factory=_zeros(2), description="[v, ω], m/s, rad/s")
 
 
-_Positive3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
-_Positive2 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=2, max_length=2)]
+_Weight = Annotated[float, Field(ge=_MIN, le=_MAX)]
+_Positive3 = Annotated[list[_Weight], Field(min_length=3, max_length=3)]
+_Positive2 = Annotated[list[_Weight], Field(min_length=2, max_length=2)]
 
 
 class PurePursuitConfig(BaseModel):
@@ -343,22 +440,29 @@ class PurePursuitConfig(BaseModel):
     model_config = _CONFIG
 
     lookahead_time: float = Field(
-        1.5, gt=0, description="T_L, look-ahead time: L_d = clamp(T_L·v_d, L_min, L_max), s"
+        1.5,
+        ge=_MIN,
+        le=_MAX,
+        description="T_L, look-ahead time: L_d = clamp(T_L·v_d, L_min, L_max), s",
     )
-    lookahead_min: float = Field(0.3, gt=0, description="L_min, shortest look-ahead, m")
-    lookahead_max: float = Field(0.9, gt=0, description="L_max, longest look-ahead, m")
+    lookahead_min: float = Field(0.3, ge=_MIN, le=_MAX, description="L_min, shortest look-ahead, m")
+    lookahead_max: float = Field(0.9, ge=_MIN, le=_MAX, description="L_max, longest look-ahead, m")
     min_radius: float = Field(
-        0.9, ge=0, description="r_min, turn radius below which the speed is scaled down, m"
+        0.9, ge=0, le=_MAX, description="r_min, turn radius below which the speed is scaled down, m"
     )
     regulated_min_speed: float = Field(
-        0.25, ge=0, description="speed floor of the curvature regulation, m/s"
+        0.25, ge=0, le=_MAX, description="speed floor of the curvature regulation, m/s"
     )
     speed_gain: float = Field(
-        2.0, ge=0, description="k_s, speed added per metre the robot lags the reference, 1/s"
+        2.0,
+        ge=0,
+        le=_MAX,
+        description="k_s, speed added per metre the robot lags the reference, 1/s",
     )
     filter_time: float = Field(
         0.05,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="τ_f, time constant of the command filter giving the command rates, s "
         "(the filter uses max(τ_f, control period))",
     )
@@ -388,7 +492,8 @@ class LqrConfig(BaseModel):
     )
     v_floor: float = Field(
         0.05,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="smallest reference speed the gain is computed at, m/s (at v_d = ω_d = 0 "
         "the error dynamics are not controllable)",
     )
@@ -400,7 +505,7 @@ class MpcConfig(BaseModel):
     model_config = _CONFIG
 
     horizon: int = Field(30, ge=2, le=200, description="N, number of stages of the horizon")
-    step: float = Field(0.05, gt=0, description="T_m, length of a stage, s")
+    step: float = Field(0.05, ge=_MIN, le=_MAX, description="T_m, length of a stage, s")
     q: _Positive3 = Field(
         default_factory=lambda: [4.0, 6.25, 1.0],
         description="diagonal of the stage cost Q on [e_D, e_L, e_θ], 1/m², 1/m², 1/rad²",
@@ -410,7 +515,7 @@ class MpcConfig(BaseModel):
         description="diagonal of the stage cost R on [δv, δω], s²/m², s²/rad²",
     )
     eps_abs: float = Field(
-        1e-4, gt=0, lt=1, description="OSQP absolute and relative tolerance, dimensionless"
+        1e-4, ge=1e-12, lt=1, description="OSQP absolute and relative tolerance, dimensionless"
     )
     max_iter: int = Field(4000, ge=10, le=1_000_000, description="OSQP iteration limit")
 
@@ -433,17 +538,30 @@ class ControllerConfig(BaseModel):
         description="kinematic law: bioinspired (49-51), conventional (45-46), "
         "pure_pursuit, lqr, mpc, or python (a class named by spec)",
     )
-    c1: float = Field(2.0, gt=0, description="C1, driving-error gain of the conventional law, 1/s")
-    c2: float = Field(5.0, gt=0, description="C2, lateral-error gain, 1/m²")
-    c3: float = Field(3.0, gt=0, description="C3, heading-error gain, 1/m")
-    c4: float = Field(5.0, gt=0, description="C4, linear-velocity gain of the torque law, 1/s")
-    c5: float = Field(5.0, gt=0, description="C5, angular-velocity gain of the torque law, 1/s")
-    a1: float = Field(2.0, gt=0, description="A1, passive decay rate of the shunting neuron, 1/s")
-    b1: float = Field(4.0, gt=0, description="B1, upper bound of the shunting state v_s, m/s")
-    d1: float = Field(4.0, gt=0, description="D1, lower bound (as -D1) of the shunting state, m/s")
+    c1: float = Field(
+        2.0, ge=_MIN, le=_MAX, description="C1, driving-error gain of the conventional law, 1/s"
+    )
+    c2: float = Field(5.0, ge=_MIN, le=_MAX, description="C2, lateral-error gain, 1/m²")
+    c3: float = Field(3.0, ge=_MIN, le=_MAX, description="C3, heading-error gain, 1/m")
+    c4: float = Field(
+        5.0, ge=_MIN, le=_MAX, description="C4, linear-velocity gain of the torque law, 1/s"
+    )
+    c5: float = Field(
+        5.0, ge=_MIN, le=_MAX, description="C5, angular-velocity gain of the torque law, 1/s"
+    )
+    a1: float = Field(
+        2.0, ge=_MIN, le=_MAX, description="A1, passive decay rate of the shunting neuron, 1/s"
+    )
+    b1: float = Field(
+        4.0, ge=_MIN, le=_MAX, description="B1, upper bound of the shunting state v_s, m/s"
+    )
+    d1: float = Field(
+        4.0, ge=_MIN, le=_MAX, description="D1, lower bound (as -D1) of the shunting state, m/s"
+    )
     rate: float | None = Field(
         None,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="control rate of the kinematic law, Hz; 1/(rate·dt) must be a whole "
         "number; None: every step",
     )
@@ -452,11 +570,22 @@ class ControllerConfig(BaseModel):
         description="command between updates: ramp (it moves on at its rates) or zero (held "
         "constant, rates read as 0)",
     )
-    v_min: float = Field(0.0, description="lowest linear command, m/s (pure_pursuit, mpc); < v_max")
-    v_max: float = Field(1.0, gt=0, description="highest linear command, m/s (pure_pursuit, mpc)")
-    omega_max: float = Field(2.5, gt=0, description="bound of |ω_r|, rad/s (pure_pursuit, mpc)")
-    accel_max: float = Field(2.5, gt=0, description="bound of |v̇_r|, m/s² (mpc)")
-    angular_accel_max: float = Field(3.2, gt=0, description="bound of |ω̇_r|, rad/s² (mpc)")
+    v_min: float = Field(
+        0.0,
+        ge=-_MAX,
+        le=_MAX,
+        description="lowest linear command, m/s (pure_pursuit, mpc); < v_max",
+    )
+    v_max: float = Field(
+        1.0, ge=_MIN, le=_MAX, description="highest linear command, m/s (pure_pursuit, mpc)"
+    )
+    omega_max: float = Field(
+        2.5, ge=_MIN, le=_MAX, description="bound of |ω_r|, rad/s (pure_pursuit, mpc)"
+    )
+    accel_max: float = Field(2.5, ge=_MIN, le=_MAX, description="bound of |v̇_r|, m/s² (mpc)")
+    angular_accel_max: float = Field(
+        3.2, ge=_MIN, le=_MAX, description="bound of |ω̇_r|, rad/s² (mpc)"
+    )
     spec: str | None = Field(
         None,
         description='the Python controller of kind = "python", as "module:Class" (the class '
@@ -488,8 +617,8 @@ class ControllerConfig(BaseModel):
             raise ValueError(
                 f"v_min ({_fmt(self.v_min)} m/s) must be < v_max ({_fmt(self.v_max)} m/s)"
             )
-        if self.spec is not None and (self.spec.count(":") != 1 or not all(self.spec.split(":"))):
-            raise ValueError(f'spec must read "module:Class" (got {self.spec!r})')
+        if self.spec is not None and not _is_spec(self.spec):
+            raise ValueError(f'spec must read "module:Class" (got {_fmt(self.spec)})')
         return self
 
 
@@ -504,20 +633,24 @@ class ActuatorConfig(BaseModel):
     model_config = _CONFIG
 
     dead_band: float = Field(
-        0.0, ge=0, description="δ, commands with |τ| <= δ give no torque, N·m; 0: none"
+        0.0, ge=0, le=_MAX, description="δ, commands with |τ| <= δ give no torque, N·m; 0: none"
     )
     gain: float = Field(
-        1.0, gt=0, description="g, applied/commanded torque (torque-constant error); 1: none"
+        1.0,
+        ge=_MIN,
+        le=_MAX,
+        description="g, applied/commanded torque (torque-constant error); 1: none",
     )
     delay: float = Field(
-        0.0, ge=0, description="transport delay, s; a whole number of steps; 0: none"
+        0.0, ge=0, le=_MAX, description="transport delay, s; a whole number of steps; 0: none"
     )
     time_constant: float = Field(
-        0.0, ge=0, description="τ_m, first-order lag of the motor and driver, s; 0: none"
+        0.0, ge=0, le=_MAX, description="τ_m, first-order lag of the motor and driver, s; 0: none"
     )
     wheel_speed_limit: float | None = Field(
         None,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="φ̇₀, no-load wheel speed of the torque-speed envelope, rad/s; needs "
         "robot.torque_limit; None: none",
     )
@@ -544,15 +677,24 @@ class EstimatorConfig(BaseModel):
         "controller uses the latest raw [v, ω] reading)",
     )
     alpha: float = Field(
-        1.0, gt=0, le=1, description="α, UKF sigma-point spread, 0 < α <= 1, dimensionless"
+        1.0,
+        ge=ALPHA_MIN,
+        le=1,
+        description="α, UKF sigma-point spread, dimensionless; the weights grow like "
+        "1/(α²(3 + κ)), and below α = 1e-3 (α²(3 + κ) < 3e-6) rounding spoils the "
+        "estimate's mean",
     )
     beta: float = Field(
         2.0,
         ge=0,
+        le=_MAX,
         description="β, UKF prior-distribution weight (2 is optimal for a Gaussian), dimensionless",
     )
     kappa: float = Field(
-        0.0, description="κ, UKF secondary scaling, dimensionless; 3 + κ > 0 (n = 3)"
+        0.0,
+        le=_MAX,
+        description="κ, UKF secondary scaling, dimensionless; 3 + κ > 0 and α²(3 + κ) >= "
+        "3e-6 (n = 3)",
     )
     kf_q: Matrix2 | None = Field(
         None,
@@ -604,6 +746,20 @@ class EstimatorConfig(BaseModel):
             raise ValueError("must satisfy 3 + kappa > 0 (n = 3 pose states)")
         return kappa
 
+    @model_validator(mode="after")
+    def _spread_is_meaningful(self) -> EstimatorConfig:
+        # The weights are 1 - 3/(n + λ) and 1/(2(n + λ)): below SPREAD_MIN the weighted
+        # mean is the difference of numbers 1/SPREAD_MIN times larger than the pose.
+        spread = self.alpha**2 * (3.0 + self.kappa)
+        # The tolerance lets through a bound written as kappa = 3e-6 - 3, which rounds below.
+        if spread < SPREAD_MIN * (1.0 - 1e-9):
+            raise ValueError(
+                f"alpha²·(3 + kappa) = {spread:.6g} must be >= {SPREAD_MIN:g} (alpha = "
+                f"{ALPHA_MIN:g} with kappa = 0): a smaller sigma-point spread loses the UKF's "
+                "mean to rounding; raise estimator.alpha or estimator.kappa"
+            )
+        return self
+
 
 class SensorsConfig(BaseModel):
     """Velocity sensor (wheel encoders / IMU) and pose sensor (GPS / motion capture).
@@ -616,10 +772,13 @@ class SensorsConfig(BaseModel):
 
     model_config = _CONFIG
 
-    v_std: float = Field(0.02, ge=0, description="noise std of the v reading, m/s")
-    omega_std: float = Field(0.02, ge=0, description="noise std of the ω reading, rad/s")
+    v_std: float = Field(0.02, ge=0, le=_MAX, description="noise std of the v reading, m/s")
+    omega_std: float = Field(0.02, ge=0, le=_MAX, description="noise std of the ω reading, rad/s")
     twist_rate: Rate = Field(
-        None, gt=0, description='rate of the [v, ω] readings, Hz; None ("none"): every step'
+        None,
+        ge=_MIN,
+        le=_MAX,
+        description='rate of the [v, ω] readings, Hz; None ("none"): every step',
     )
     twist_dropout: float = Field(
         0.0, ge=0, le=1, description="probability that a [v, ω] reading is lost, in [0, 1]"
@@ -628,13 +787,16 @@ class SensorsConfig(BaseModel):
         0.0, ge=0, le=1, description="probability that a [v, ω] reading is an outlier, in [0, 1]"
     )
     twist_outlier_size: float = Field(
-        10.0, ge=0, description="size of a [v, ω] outlier, in noise stds (σ)"
+        10.0, ge=0, le=_MAX, description="size of a [v, ω] outlier, in noise stds (σ)"
     )
     twist_latency: int = Field(0, ge=0, description="delay of the [v, ω] readings, steps")
-    pose_std: float = Field(0.02, ge=0, description="noise std of the x and y readings, m")
-    heading_std: float = Field(0.01, ge=0, description="noise std of the θ reading, rad")
+    pose_std: float = Field(0.02, ge=0, le=_MAX, description="noise std of the x and y readings, m")
+    heading_std: float = Field(0.01, ge=0, le=_MAX, description="noise std of the θ reading, rad")
     pose_rate: Rate = Field(
-        10.0, gt=0, description='rate of the [x, y, θ] readings, Hz; None ("none"): every step'
+        10.0,
+        ge=_MIN,
+        le=_MAX,
+        description='rate of the [x, y, θ] readings, Hz; None ("none"): every step',
     )
     pose_dropout: float = Field(
         0.0, ge=0, le=1, description="probability that a pose reading is lost, in [0, 1]"
@@ -643,7 +805,7 @@ class SensorsConfig(BaseModel):
         0.0, ge=0, le=1, description="probability that a pose reading is an outlier, in [0, 1]"
     )
     pose_outlier_size: float = Field(
-        10.0, ge=0, description="size of a pose outlier, in noise stds (σ)"
+        10.0, ge=0, le=_MAX, description="size of a pose outlier, in noise stds (σ)"
     )
     pose_latency: int = Field(0, ge=0, description="delay of the pose readings, steps")
 
@@ -661,12 +823,14 @@ class NoiseConfig(BaseModel):
     accel_std: float = Field(
         0.05,
         ge=0,
+        le=_MAX,
         description="std of a random linear acceleration drawn each step and held over it, "
         "added to the plant's v̇, m/s²",
     )
     angular_accel_std: float = Field(
         0.05,
         ge=0,
+        le=_MAX,
         description="std of a random angular acceleration drawn each step and held over it, "
         "added to the plant's ω̇, rad/s²",
     )
@@ -683,16 +847,20 @@ class DisturbanceConfig(BaseModel):
     # τ̄_d enters eq. (27) as M̄V̇ + τ̄_d = B̄τ, so a positive value opposes the motion.
     force: float = Field(
         0.0,
+        ge=-_MAX,
+        le=_MAX,
         description="F_d, force along the heading, N, positive opposing forward motion "
         "(amplitude for a sinusoid)",
     )
     moment: float = Field(
         0.0,
+        ge=-_MAX,
+        le=_MAX,
         description="M_d, moment about the vertical, N·m, positive opposing "
         "counter-clockwise turning (amplitude for a sinusoid)",
     )
-    start: float = Field(0.0, ge=0, description="onset time of a step, s")
-    frequency: float = Field(0.0, ge=0, description="frequency of a sinusoid, Hz")
+    start: float = Field(0.0, ge=0, le=_MAX, description="onset time of a step, s")
+    frequency: float = Field(0.0, ge=0, le=_MAX, description="frequency of a sinusoid, Hz")
 
     @model_validator(mode="after")
     def _sinusoid_needs_frequency(self) -> DisturbanceConfig:
@@ -708,9 +876,17 @@ class SimConfig(BaseModel):
 
     model_config = _CONFIG
 
-    dt: float = Field(0.01, gt=0, description="control and integration step, s")
-    duration: float = Field(20.0, gt=0, description="simulated time, s; at least dt")
-    seed: int = Field(0, ge=0, description="seed of every random stream of the run")
+    dt: float = Field(0.01, ge=DT_MIN, le=DT_MAX, description="control and integration step, s")
+    duration: float = Field(
+        20.0, ge=DT_MIN, le=DURATION_MAX, description="simulated time, s; at least dt"
+    )
+    seed: int = Field(
+        0,
+        ge=0,
+        description="seed of every random stream of the run; below 2⁶², so that the seeds "
+        "batch commands derive from it (seed + run index, + 1,000,000, + 2,000,000) fit in "
+        "64 bits",
+    )
     mode: SimMode = Field(  # type: ignore[valid-type]
         "dynamic",
         description="dynamic: torque law and plant dynamics; kinematic: v = v_r, ω = ω_r",
@@ -718,6 +894,16 @@ class SimConfig(BaseModel):
     integrator: IntegratorKind = Field(  # type: ignore[valid-type]
         "rk4", description="plant integrator"
     )
+
+    @field_validator("seed")
+    @classmethod
+    def _seed_fits_int64(cls, seed: int) -> int:
+        if seed >= SEED_LIMIT:
+            raise ValueError(
+                f"must be < 2**62 = {SEED_LIMIT:,}, so that the seeds batch commands derive "
+                "from it fit in 64 bits"
+            )
+        return seed
 
     @model_validator(mode="after")
     def _step_count_in_range(self) -> SimConfig:
@@ -762,34 +948,46 @@ class PlantConfig(BaseModel):
         "implicitfast", description="MuJoCo integrator"
     )
     wheel_friction: float = Field(
-        1.0, ge=0, description="sliding friction coefficient between the wheels and the floor"
+        1.0,
+        ge=0,
+        le=_MAX,
+        description="sliding friction coefficient between the wheels and the floor",
     )
     wheel_rolling_friction: float = Field(
-        0.0, ge=0, description="rolling friction of the wheels, m (MuJoCo's rolling coefficient)"
+        0.0,
+        ge=0,
+        le=_MAX,
+        description="rolling friction of the wheels, m (MuJoCo's rolling coefficient)",
     )
     caster_friction: float = Field(
         0.02,
         ge=0,
+        le=_MAX,
         description="sliding friction coefficient of the two casters on the floor (their drag)",
     )
     wheel_damping: float = Field(
-        0.0, ge=0, description="viscous friction of each wheel axle, N·m·s/rad"
+        0.0, ge=0, le=_MAX, description="viscous friction of each wheel axle, N·m·s/rad"
     )
     wheel_mass: float | None = Field(
         None,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="mass of each wheel, kg; unset: 2 % of robot.mass, at most what keeps "
         "the wheels below a quarter of robot.inertia",
     )
     wheel_width: float | None = Field(
-        None, gt=0, description="width of each wheel, m; unset: 0.2 robot.wheel_radius"
+        None, ge=_MIN, le=_MAX, description="width of each wheel, m; unset: 0.2 robot.wheel_radius"
     )
     caster_radius: float | None = Field(
-        None, gt=0, description="radius of each caster sphere, m; unset: 0.25 robot.wheel_radius"
+        None,
+        ge=_MIN,
+        le=_MAX,
+        description="radius of each caster sphere, m; unset: 0.25 robot.wheel_radius",
     )
     caster_offset: float | None = Field(
         None,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="distance of the front and rear casters from the wheel axle, m; unset: "
         "1.5 robot.wheel_radius. Accelerating moves (τ_R + τ_L)/caster_offset of the "
         "weight onto a caster; more than the whole weight tips the robot over",
@@ -808,7 +1006,8 @@ class MetricsConfig(BaseModel):
 
     settling_tolerance: float = Field(
         0.05,
-        gt=0,
+        ge=_MIN,
+        le=_MAX,
         description="position error, m, below which the run counts as settled; the "
         "settling time is the first time after which the error stays below it",
     )
@@ -879,14 +1078,14 @@ class TuneConfig(BaseModel):
 
     model_config = _CONFIG
 
-    params: Annotated[list[str], AfterValidator(_tune_params)] = Field(
+    params: Annotated[list[_Text], AfterValidator(_tune_params)] = Field(
         default_factory=list,
         description='ranges to tune, "KEY=LO:HI[:log][:int]", one per key',
     )
-    objectives: list[str] = Field(
+    objectives: list[_Text] = Field(
         default_factory=list, description="metrics to minimise (names as in metrics.json)"
     )
-    constraints: list[str] = Field(
+    constraints: list[_Text] = Field(
         default_factory=list, description='bounds on metrics, "METRIC<=BOUND" or "METRIC>=BOUND"'
     )
 
@@ -896,8 +1095,12 @@ class Scenario(BaseModel):
 
     model_config = _CONFIG
 
-    name: str = Field("custom", description="scenario name; also the default output directory")
-    description: str = Field("", description="one line saying what the scenario shows")
+    name: str = Field(
+        "custom", description="scenario name; also the default output directory, out/<name>"
+    )
+    description: str = Field(
+        "", max_length=TEXT_MAX, description="one line saying what the scenario shows"
+    )
     robot: RobotConfig = Field(default_factory=RobotConfig, description="robot parameters")
     reference: ReferenceConfig = Field(
         default_factory=CircleReference, description="reference trajectory"
@@ -927,9 +1130,16 @@ class Scenario(BaseModel):
     @field_validator("name")
     @classmethod
     def _name_is_a_directory_name(cls, name: str) -> str:
-        # The CLI writes a run to out/<name>, so a name must not climb or split paths.
-        if not name.strip() or name in {".", ".."} or "/" in name or "\\" in name:
-            raise ValueError("must be a non-empty name without path separators")
+        # The CLI writes a run to out/<name>: no path separators, no climbing, no control
+        # characters (a NUL cannot be in a file name), nothing a figure title or the
+        # console's markup reads as syntax ($, [ ]), and room for the suffixes
+        # ("-montecarlo", temporary names). "(1)" is allowed: downloads and copies add it.
+        if _NAME.fullmatch(name) is None or len(name.encode("utf-8")) > NAME_MAX_BYTES:
+            raise ValueError(
+                "must be letters, digits, _ . + - ( ) and single spaces, starting with a letter "
+                f"or digit, at most {NAME_MAX_BYTES} bytes (it names the output directory; a "
+                "file without a name is named after its stem)"
+            )
         return name
 
     @model_validator(mode="after")
@@ -1022,6 +1232,23 @@ class Scenario(BaseModel):
                     "plant.wheel_width",
                     f"must be < robot.half_track ({_fmt(l)} m), so the wheels do not overlap",
                     width,
+                )
+            )
+        mass = mass_properties(self.robot, self.plant)
+        wheel = {
+            "mass": (mass.wheel_mass, "kg"),
+            "spin inertia": (mass.wheel_spin_inertia, "kg·m²"),
+            "diameter inertia": (mass.wheel_diameter_inertia, "kg·m²"),
+        }
+        small = [f"{k} {v:.3g} {unit}" for k, (v, unit) in wheel.items() if v < MUJOCO_BODY_MIN]
+        if small:
+            problems.append(
+                _Problem(
+                    "plant.wheel_mass",
+                    f"the MuJoCo wheels would have {', '.join(small)}; MuJoCo needs each "
+                    f">= {MUJOCO_BODY_MIN:g} (SI): raise plant.wheel_mass (unset: derived "
+                    "from robot.mass and robot.inertia) or robot.wheel_radius",
+                    self.plant.wheel_mass,
                 )
             )
         caster = caster_radius(self.robot, self.plant)

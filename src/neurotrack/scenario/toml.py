@@ -8,13 +8,14 @@ reader of a ``KEY=VALUE`` value (``--set`` and ``--grid``).
 from __future__ import annotations
 
 import copy
+import re
 import tomllib
 from typing import Any
 
 import tomli_w
 from pydantic import BaseModel
 
-from neurotrack.scenario.errors import ScenarioError
+from neurotrack.scenario.errors import ScenarioError, _key_text, _one_line
 from neurotrack.scenario.schema import NONE_WORD, Scenario
 
 
@@ -37,16 +38,77 @@ def parse_value(raw: str) -> object:
     """
     try:
         return tomllib.loads("v = " + raw)["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError, ValueError):
+        # Nesting deeper than Python's stack and integers of more than 4300 digits are
+        # not read either (RecursionError, ValueError), so they are strings too.
         return raw
 
 
+NESTING_MAX = 8
+"""Deepest nesting of tables and lists a scenario may have (``reference.points[i]`` needs 4)."""
+
+
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
-    """A TOML document as tables; ``ScenarioError`` naming ``source`` if it is not TOML."""
+    """A TOML document as tables; ``ScenarioError`` naming ``source`` if it is not TOML.
+
+    Beyond syntax errors, a document is refused if its arrays or inline tables nest deeper
+    than the parser's stack, if an integer has more digits than Python converts (4300; TOML
+    integers are 64-bit anyway), or if it nests deeper than :data:`NESTING_MAX`.
+    """
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        deep = next(
+            (n for n, line in enumerate(text.splitlines(), 1) if _brackets(line) > NESTING_MAX),
+            None,
+        )
+        where = f" at line {deep}" if deep else ""
+        raise ScenarioError(
+            f"{source}: not valid TOML for a scenario: arrays or inline tables{where} nest "
+            "too deeply to read (a scenario needs at most 4 levels)"
+        ) from None
+    except ValueError:
+        # tomllib converts integers with int(), which refuses more than 4300 digits.
+        long = re.search(r"[0-9_]{4300,}", text)
+        where = f" at line {text.count(chr(10), 0, long.start()) + 1}" if long else ""
+        raise ScenarioError(
+            f"{source}: not valid TOML for a scenario: an integer{where} has more than 4300 "
+            "digits (TOML integers are 64-bit)"
+        ) from None
+    _check_nesting(data, source)
+    return data
+
+
+def _brackets(line: str) -> int:
+    """How many arrays and inline tables a line opens (strings ignored: a rough count)."""
+    return line.count("[") + line.count("{")
+
+
+def _check_nesting(value: object, source: str, key: str = "") -> None:
+    """``ScenarioError`` naming the key where ``value`` nests deeper than NESTING_MAX.
+
+    Iterative, so that it cannot itself run out of stack on a value built in Python.
+    """
+    stack: list[tuple[object, str, int]] = [(value, key, 0)]
+    while stack:
+        node, path, depth = stack.pop()
+        if isinstance(node, dict):
+            children = [
+                (v, f"{path}.{_key_text(k)}" if path else _key_text(k)) for k, v in node.items()
+            ]
+        elif isinstance(node, (list, tuple)):
+            children = [(v, f"{path}[{i}]") for i, v in enumerate(node)]
+        else:
+            continue
+        if depth >= NESTING_MAX:
+            shown = _one_line(path if len(path) <= 80 else path[:77] + "...")
+            raise ScenarioError(
+                f"{source}: {shown or '(top level)'}: nested deeper than {NESTING_MAX} levels "
+                "of tables and lists; a scenario needs at most 4"
+            )
+        stack.extend((child, child_path, depth + 1) for child, child_path in children)
 
 
 def toml_value(value: Any) -> str:

@@ -15,8 +15,15 @@ from typing import Any, Literal, NamedTuple, get_args, get_origin
 
 from pydantic import BaseModel, ValidationError
 
-from neurotrack.scenario.errors import ScenarioError, _fmt
-from neurotrack.scenario.fields import _item_type, _list_words, _submodels, _tag, _unwrap
+from neurotrack.scenario.errors import ScenarioError, _fmt, _key_text
+from neurotrack.scenario.fields import (
+    _item_type,
+    _list_words,
+    _submodels,
+    _tag,
+    _unwrap,
+    _value_bounds,
+)
 from neurotrack.scenario.schema import _ACCEPTS_NONE_WORD, _CROSS_SECTION, NONE_WORD, Scenario
 
 
@@ -83,7 +90,8 @@ def _locate(loc: Sequence[Any]) -> _Where:
             annotation, metadata = _item_type(annotation)
             continue
         section, section_key, section_tagged = model or Scenario, key, tagged
-        key = f"{key}.{item}" if key else str(item)
+        part = _key_text(item)
+        key = f"{key}.{part}" if key else part
         if model is None or item not in model.model_fields:
             model, annotation, metadata = None, None, []
             continue
@@ -142,12 +150,20 @@ _BOUNDS = {
 }
 
 
+def _range_words(metadata: list[Any]) -> str | None:
+    """ "in [lo, hi]" (brackets open where the bound is strict), or None if a side is free."""
+    lo, hi = _value_bounds(metadata)
+    if lo is None or hi is None:
+        return None
+    return f"in {lo[1]}{lo[0]:g}, {hi[0]:g}{hi[1]}"
+
+
 def _describe_error(err: Mapping[str, Any]) -> str:
     kind, value = err["type"], err.get("input")
     where = _locate(err["loc"])
     key, show_value = where.key, True
     if kind == "extra_forbidden":
-        unknown = key.rsplit(".", 1)[-1]
+        unknown = str(err["loc"][-1])
         guess = difflib.get_close_matches(unknown, list(where.section.model_fields), n=1)
         hint = f" (did you mean {guess[0]!r}?)" if guess else ""
         problem = f"unknown key{hint}; {_allowed_keys(where)}"
@@ -162,7 +178,11 @@ def _describe_error(err: Mapping[str, Any]) -> str:
         problem = f"must be {_expected(where.annotation, where.metadata)}"
     elif kind in _BOUNDS:
         comparison, bound_key = _BOUNDS[kind]
-        problem = f"must be {comparison} {err['ctx'][bound_key]:g}"
+        problem = "must be " + (
+            _range_words(where.metadata) or f"{comparison} {err['ctx'][bound_key]:g}"
+        )
+    elif kind == "string_too_long":
+        problem = f"must be at most {err['ctx']['max_length']:,} characters"
     elif kind == "finite_number":
         problem = "must be a finite number"
     elif kind in ("model_type", "model_attributes_type", "dict_type"):
