@@ -286,6 +286,21 @@ def test_hostile_set_is_refused(case, tmp_path):
     assert_refused(invoke("validate", write_quick(tmp_path), "--set", item), piece)
 
 
+@pytest.mark.parametrize("seed", [str(2**62), str(2**64), "-1"])
+def test_seed_option_out_of_range_is_refused(seed, tmp_path):
+    out = tmp_path / "out"
+    result = invoke("run", "report", "--seed", seed, "--out", str(out), "--quiet")
+    assert_refused(result, "sim.seed", out)
+
+
+def test_seed_option_of_5000_digits_is_a_usage_error(tmp_path):
+    out = tmp_path / "out"
+    result = invoke("run", "report", "--seed", "9" * 5000, "--out", str(out), "--quiet")
+    assert result.exit_code == 2 and isinstance(result.exception, SystemExit)
+    assert "Traceback" not in result.output and "--seed" in result.stderr
+    assert not out.exists()
+
+
 def test_hostile_values_on_mujoco_are_refused_before_mujoco(tmp_path):
     out = tmp_path / "out"
     result = invoke(
