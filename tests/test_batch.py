@@ -1,5 +1,5 @@
 """Batches: every run equals the single run of its seed, bit for bit, for any N and thread
-count; decimated series; argument checks (seeds are integers 0 <= seed < 2**63, nothing is
+count; decimated series; argument checks (seeds are integers 0 <= seed < 2**62, nothing is
 truncated)."""
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ def test_overrides_keep_unset_settings_unset():
     np.testing.assert_array_equal(batch.nees[0], r["nees"])
 
 
-RANGE = "0 <= seed < 2**63"
+RANGE = "0 <= seed < 2**62"
 
 
 @pytest.mark.parametrize(
@@ -163,13 +163,13 @@ RANGE = "0 <= seed < 2**63"
         ([1.5], r"seeds\[0\] = 1.5"),
         ([0, 2.0], r"seeds\[1\] = 2.0"),
         ([-1], r"seeds\[0\] = -1"),
-        ([2**63], r"seeds\[0\] = 9223372036854775808"),
+        ([2**62], r"seeds\[0\] = 4611686018427387904"),
         ([10**5000], r"seeds\[0\] = an integer of 16610 bits"),
         ([True], r"seeds\[0\] = True"),
         ([float("nan")], r"seeds\[0\] = nan"),
         ([0, "1"], r"seeds\[1\] = '1'"),
         (np.array([1.0]), "got an array of float64"),
-        (np.array([2**63], dtype=np.uint64), r"seeds\[0\] = 9223372036854775808"),
+        (np.array([2**62], dtype=np.uint64), r"seeds\[0\] = 4611686018427387904"),
         (np.array([[1]]), r"shape \(1, 1\)"),
         ("12", "got '12'"),
         (7, "got 7"),

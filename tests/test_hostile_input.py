@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 from neurotrack.cli import app
 from neurotrack.experiments.benchmark import load_suite, plan_benchmark, suite_names
 from neurotrack.experiments.montecarlo import run_montecarlo
-from neurotrack.experiments.tune import HELDOUT_OFFSET, plan_tune
+from neurotrack.experiments.tune import HELDOUT_OFFSET, TuneError, plan_tune
 from neurotrack.scenario import (
     ALPHA_MIN,
     ScenarioError,
@@ -690,17 +690,20 @@ def test_seed_bound():
 
 
 def test_batch_commands_derive_their_seeds_from_the_largest_seed():
-    # Monte Carlo adds the run index, tuning's held-out runs 1,000,000 more: from the
-    # largest seeds both stay exact int64 seeds, and a Monte Carlo run is the single run
-    # of its seed.
+    # Monte Carlo adds the run index, tuning's held-out runs 1,000,000 more: every derived
+    # seed is a valid sim.seed (a run is the single run of its seed), and a request whose
+    # seeds would pass the top is refused up front.
     top = 2**62 - 1
     s = load_scenario("report", {"sim.duration": 0.5, "sim.seed": top - 1})
     mc = run_montecarlo(s, 2)
     assert mc.seeds.dtype == np.int64 and mc.seeds.tolist() == [top - 1, top]
     single = simulate(with_overrides(s, {"sim.seed": top})).metrics()["position_rmse"]
     assert mc.metric("position_rmse")[1] == single
-    spec = plan_tune(s, ["controller.c1=1:5"], ["position_rmse"], runs_per_trial=2, heldout=2)
-    assert spec.heldout_seeds.tolist() == [top - 1 + HELDOUT_OFFSET, top + HELDOUT_OFFSET]
+    with pytest.raises(TuneError, match=r"held-out seeds .* must stay below 2\*\*62"):
+        plan_tune(s, ["controller.c1=1:5"], ["position_rmse"], runs_per_trial=2, heldout=2)
+    low = with_overrides(s, {"sim.seed": top + 1 - HELDOUT_OFFSET - 2})
+    spec = plan_tune(low, ["controller.c1=1:5"], ["position_rmse"], runs_per_trial=2, heldout=2)
+    assert spec.heldout_seeds.tolist() == [top - 1, top]
 
 
 @pytest.mark.parametrize(

@@ -26,7 +26,7 @@ from neurotrack.loop import LoopInputs, run_loop
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import metric_vector
 from neurotrack.params import CONTROLLER, is_external
-from neurotrack.scenario import Scenario, with_overrides
+from neurotrack.scenario import SEED_LIMIT, Scenario, with_overrides
 from neurotrack.sensors import draw_noise, noise_generators
 from neurotrack.simulate import SimulationError, revalidate, simulate
 
@@ -35,10 +35,9 @@ __all__ = ["METRIC_NAMES", "SEED_LIMIT", "BatchResult", "check_seeds", "simulate
 CHUNK = 4096
 """Robots per compiled call (bounds the memory held by their random generators)."""
 
-SEED_LIMIT = 2**63
-"""Seeds are integers 0 <= seed < SEED_LIMIT: a batch holds them as int64."""
-
-_SEED_RANGE = "0 <= seed < 2**63"
+# Every run's seed is a valid sim.seed (0 <= seed < SEED_LIMIT = 2**62, the scenario's
+# range), so that run i of a batch is the single run of its seed.
+_SEED_RANGE = "0 <= seed < 2**62"
 
 
 def _show(value) -> str:
@@ -264,7 +263,7 @@ def simulate_batch(
     scenario : neurotrack.scenario.Scenario
         Validated again first (:func:`neurotrack.simulate.revalidate`).
     seeds : sequence of int, optional
-        Each run's seed, an integer ``0 <= seed < 2**63`` (:data:`SEED_LIMIT`;
+        Each run's seed, an integer ``0 <= seed < 2**62`` (:data:`SEED_LIMIT`;
         :func:`check_seeds`).
     n_runs : int, optional
         Without ``seeds``: run seeds ``sim.seed``, ``sim.seed + 1``, … ``sim.seed + n_runs - 1``
@@ -287,7 +286,7 @@ def simulate_batch(
     ------
     neurotrack.errors.InputError
         Neither or both of ``seeds`` and ``n_runs``; a seed that is not an integer in
-        ``0 <= seed < 2**63``; ``n_runs``, ``keep_every`` or ``threads`` not an integer
+        ``0 <= seed < 2**62``; ``n_runs``, ``keep_every`` or ``threads`` not an integer
         >= 1; ``overrides`` of another length than the runs.
     neurotrack.scenario.ScenarioError
         The scenario is not valid (changed after validation), or an override does not

@@ -53,6 +53,7 @@ from neurotrack.experiments.tables import csv_text, float_text, run_rows
 from neurotrack.layout import METRIC_INDEX, METRIC_NAMES, METRIC_UNITS
 from neurotrack.params import CONTROLLER
 from neurotrack.scenario import (
+    SEED_LIMIT,
     Scenario,
     ScenarioError,
     load_scenario,
@@ -807,6 +808,11 @@ def plan_benchmark(
         raise BenchmarkError(f"--seeds must be >= 1 (got {n_seeds})")
     if first < 0:
         raise BenchmarkError(f"--seed-base must be >= 0 (got {first})")
+    if first + n_seeds > SEED_LIMIT:
+        raise BenchmarkError(
+            f"--seed-base {first} with --seeds {n_seeds}: the seeds must stay below "
+            f"2**62 = {SEED_LIMIT} (the range of sim.seed)"
+        )
     chosen = _select(suite, controllers)
     base = suite.baseline if baseline is None else baseline
     if base not in chosen:

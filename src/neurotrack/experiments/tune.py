@@ -58,7 +58,13 @@ from neurotrack.errors import InputError, RunError
 from neurotrack.experiments.benchmark import Interval, t_interval
 from neurotrack.experiments.tables import csv_text, float_text
 from neurotrack.layout import METRIC_INDEX, METRIC_NAMES
-from neurotrack.scenario import Scenario, ScenarioError, split_assignment, with_overrides
+from neurotrack.scenario import (
+    SEED_LIMIT,
+    Scenario,
+    ScenarioError,
+    split_assignment,
+    with_overrides,
+)
 from neurotrack.scenario.schema import parse_range
 
 STATISTICS = ("mean", "cvar90")
@@ -447,6 +453,11 @@ def plan_tune(
     base = int(scenario.sim.seed) if seed_base is None else int(seed_base)
     if base < 0:
         raise TuneError(f"the first tuning seed must be ≥ 0 (got {base})")
+    if base + HELDOUT_OFFSET + int(heldout) > SEED_LIMIT:
+        raise TuneError(
+            f"the held-out seeds sim.seed + {HELDOUT_OFFSET} + 0 … {int(heldout) - 1} must "
+            f"stay below 2**62 = {SEED_LIMIT}: lower sim.seed (got {base})"
+        )
     tuning_seeds = base + np.arange(int(runs_per_trial), dtype=np.int64)
     heldout_seeds = base + HELDOUT_OFFSET + np.arange(int(heldout), dtype=np.int64)
     identity = {

@@ -40,7 +40,7 @@ from neurotrack.experiments.tune import (
     run_study,
 )
 from neurotrack.experiments.tune import _optuna as optuna_module
-from neurotrack.scenario import with_overrides
+from neurotrack.scenario import SEED_LIMIT, with_overrides
 
 TUNING_OFFSET = 2_000_000
 """The first tuning seed is ``seed_base + TUNING_OFFSET``."""
@@ -159,6 +159,11 @@ def plan_tuning(plan: BenchmarkPlan, budget: TuningBudget) -> dict[str, TuneSpec
             f"at seed_base + {TUNING_OFFSET}; got {plan.seeds.size})"
         )
     first = int(plan.seeds[0]) + TUNING_OFFSET
+    if first + budget.runs_per_trial > SEED_LIMIT:
+        raise TuningError(
+            f"the tuning seeds seed_base + {TUNING_OFFSET} + 0 … {budget.runs_per_trial - 1} "
+            f"must stay below 2**62 = {SEED_LIMIT}: lower --seed-base"
+        )
     specs = {}
     for label in plan.controller_names:
         cells = [plan.scenario(cell, label) for cell in plan.cell_names]
