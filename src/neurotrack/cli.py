@@ -156,7 +156,9 @@ Sets = Annotated[
         help="Override one setting, e.g. --set robot.mass=12 (repeatable; VALUE is TOML).",
     ),
 ]
-Seed = Annotated[int | None, typer.Option("--seed", help="Override sim.seed.")]
+Seed = Annotated[
+    int | None, typer.Option("--seed", help="Override sim.seed (an integer, 0 <= seed < 2**62).")
+]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print no results.")]
 Force = Annotated[
     bool,
