@@ -441,6 +441,15 @@ Chunk = Annotated[
         "--chunk", min=1, help="Largest number of robots per task. Results do not depend on it."
     ),
 ]
+MaxMemory = Annotated[
+    float | None,
+    typer.Option(
+        "--max-memory",
+        metavar="GB",
+        help="Refuse the request when its memory estimate is above GB gigabytes "
+        "(default: 75% of this machine's memory).",
+    ),
+]
 
 
 def _wide_console() -> Console:
@@ -460,6 +469,7 @@ def montecarlo(
     ] = 100,
     workers: Workers = None,
     chunk: Chunk = 256,
+    max_memory: MaxMemory = None,
     out: Annotated[
         Path | None,
         typer.Option("--out", help="Output directory (default: out/<scenario name>-montecarlo)."),
@@ -491,6 +501,7 @@ def montecarlo(
                 workers=workers,
                 chunk=chunk,
                 on_progress=lambda n: progress.advance(task, n),
+                max_memory=max_memory,
             )
             progress.update(
                 task, description="writing results" + ("" if no_plots else " and figures")
@@ -573,6 +584,7 @@ def sweep(
             "--connect-timeout", min=0.1, help="Seconds to wait for the --cluster scheduler."
         ),
     ] = 10.0,
+    max_memory: MaxMemory = None,
     metric: Annotated[
         str, typer.Option("--metric", help="Metric of the figure and the printed table.")
     ] = "position_rmse",
@@ -600,7 +612,11 @@ def sweep(
         check_metric(metric)
     with _exit_codes(), _warnings_to_stderr():
         plan = plan_sweep(
-            scenario, parse_grid(grids or []), runs_per_cell, _overrides(sets or [], seed)
+            scenario,
+            parse_grid(grids or []),
+            runs_per_cell,
+            _overrides(sets or [], seed),
+            max_memory=max_memory,
         )
     _require_physics([cell.scenario for cell in plan.cells])
     out_dir = out if out is not None else Path("out") / f"{plan.cells[0].scenario.name}-sweep"
@@ -638,6 +654,7 @@ def sweep(
                     on_start=on_start,
                     on_cell=on_cell,
                     on_progress=lambda n: progress.advance(task, n),
+                    max_memory=max_memory,
                 )
         except (_Interrupted, KeyboardInterrupt) as exc:
             code = 143 if isinstance(exc, _Interrupted) else 130

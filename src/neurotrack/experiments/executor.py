@@ -6,13 +6,20 @@ The robots are split into *tasks* of at most ``chunk`` robots (default
 ``simulate`` with ``sim.seed = seeds[i]`` bit for bit whatever the batch around it, so the
 results are the same, bit for bit, for any number of workers, any chunk size, in this
 process, on a process pool or on a cluster.
+
+Before anything runs, :func:`check_memory` compares a request's memory estimate with a limit
+(by default :data:`MEMORY_FRACTION` of this machine's memory, :func:`machine_memory`), and
+:func:`check_address` refuses a ``--cluster`` address that is not one.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ipaddress
+import math
 import multiprocessing
 import os
+import re
 import threading
 import time
 import tomllib
@@ -22,16 +29,25 @@ from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Self
 
 import numpy as np
 
 from neurotrack.batch import simulate_batch
 from neurotrack.experiments.errors import SweepError, WorkerError
+from neurotrack.layout import N_COLUMNS
 from neurotrack.scenario import Scenario, StabilityWarning, validate_scenario
 
 DEFAULT_CHUNK = 256
 """Robots per task: enough that a task's overhead (scheduling, noise set-up) is small."""
+
+MEMORY_FRACTION = 0.75
+"""Share of this machine's memory (:func:`machine_memory`) a Monte Carlo or a sweep may be
+estimated to need before it is refused; ``--max-memory`` sets another limit."""
+
+NOISE_COLUMNS = 16
+"""Random numbers drawn per step for one robot (:func:`neurotrack.sensors.draw_noise`)."""
 
 
 def _scenario_from_toml(text: str) -> Scenario:
@@ -149,6 +165,151 @@ def _cpu_count() -> int:
     return os.cpu_count() or 1
 
 
+# ---------------------------------------------------------------------------------------
+# Memory of a request
+
+
+def machine_memory() -> int | None:
+    """Bytes of memory this process can have: the physical memory, or the cgroup's
+    ``memory.max`` when a container sets a lower one; None where neither is known."""
+    try:
+        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (OSError, ValueError):
+        physical = None
+    limit = None
+    with contextlib.suppress(OSError, ValueError):
+        # "max" (no limit) fails int() and leaves the physical memory.
+        limit = int(Path("/sys/fs/cgroup/memory.max").read_text(encoding="ascii").strip())
+    known = [m for m in (physical, limit) if m is not None and m > 0]
+    return min(known) if known else None
+
+
+def robot_bytes(n_steps: int) -> int:
+    """Memory of one robot being simulated, bytes: its log and its noise draws (one row of
+    :data:`neurotrack.layout.N_COLUMNS` and :data:`NOISE_COLUMNS` float64 per step)."""
+    return (int(n_steps) + 1) * (N_COLUMNS + NOISE_COLUMNS) * 8
+
+
+def concurrent_robots(workers: int | None, threads: int | None, n_robots: int, chunk: int) -> int:
+    """How many of ``n_robots`` this machine simulates at once, in tasks of ``chunk``: one
+    per numba thread of every process (:meth:`Runner.run` shares the cores out over a
+    pool's processes), at most a task's robots per process."""
+    n_tasks = -(-int(n_robots) // max(1, int(chunk)))
+    n_proc = max(1, min(1 if workers is None else int(workers), n_tasks))
+    if n_proc == 1:
+        per_process = int(threads) if threads else _cpu_count()
+    else:
+        per_process = int(threads) if threads else max(1, _cpu_count() // n_proc)
+    return min(n_proc * min(per_process, int(chunk)), int(n_robots))
+
+
+def size_text(n_bytes: float) -> str:
+    """Bytes as a message shows them: ``7,357 GB``, ``19.0 GB``, ``12.5 MB`` (10⁹ and 10⁶
+    bytes)."""
+    if n_bytes >= 1e11:
+        return f"{n_bytes / 1e9:,.0f} GB"
+    if n_bytes >= 1e8:
+        return f"{n_bytes / 1e9:.1f} GB"
+    return f"{n_bytes / 1e6:.1f} MB"
+
+
+def check_memory(needed: int, what: str, fewer: str, max_memory: float | None = None) -> None:
+    """Refuse a request whose memory estimate exceeds the limit, before anything runs.
+
+    Parameters
+    ----------
+    needed : int
+        The request's estimated memory, bytes.
+    what : str
+        The request, as the message names it (``"the Monte Carlo of 1,000 runs"``).
+    fewer : str
+        How to ask for less (``"ask for fewer runs"``).
+    max_memory : float, optional
+        The limit, GB (10⁹ bytes); default :data:`MEMORY_FRACTION` of
+        :func:`machine_memory` (no limit where the machine's memory is unknown).
+
+    Raises
+    ------
+    SweepError
+        The estimate exceeds the limit; the message gives both and the option that raises
+        the limit (``--max-memory GB``, ``max_memory`` in Python).
+    """
+    if max_memory is not None:
+        if not (math.isfinite(max_memory) and max_memory > 0):
+            raise SweepError(f"--max-memory must be a number of GB > 0 (got {max_memory})")
+        limit = max_memory * 1e9
+        source = "the limit of --max-memory"
+    else:
+        machine = machine_memory()
+        if machine is None:
+            return
+        limit = MEMORY_FRACTION * machine
+        source = f"{MEMORY_FRACTION:.0%} of this machine's {size_text(machine)}"
+    if needed > limit:
+        raise SweepError(
+            f"{what} needs about {size_text(needed)} of memory, more than {size_text(limit)} "
+            f"({source}); {fewer}, or raise the limit with --max-memory GB"
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# Cluster addresses
+
+_SCHEMES = ("tcp", "tls", "ws", "wss")
+_HOST_NAME = re.compile(r"^(?!-)[A-Za-z0-9_-]{1,63}(?<!-)(\.(?!-)[A-Za-z0-9_-]{1,63}(?<!-))*\.?$")
+_ADDRESS_FORM = (
+    "expected SCHEME://HOST:PORT, e.g. tcp://10.0.0.5:8786 (schemes: "
+    + ", ".join(_SCHEMES)
+    + "; a bare HOST:PORT is tcp)"
+)
+
+
+def check_address(address: str) -> None:
+    """Refuse a Dask scheduler address that is not one, before any connection is tried.
+
+    ``SCHEME://HOST:PORT`` (or ``HOST:PORT``, which Dask reads as tcp) with a scheme of
+    ``tcp``, ``tls``, ``ws`` or ``wss``; HOST a name, an IPv4 address or an IPv6
+    address in brackets; PORT 1 … 65535.  An ``inproc://`` address (a cluster in this
+    process) is left to Dask.  A well-formed address of no scheduler is found out by
+    :func:`connect`, within its timeout.
+
+    Raises
+    ------
+    SweepError
+        The address is malformed; the message names the part that is wrong.
+    """
+    text = str(address)
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    elif scheme == "inproc":
+        return
+    elif scheme not in _SCHEMES:
+        raise SweepError(f"--cluster {text}: unknown scheme {scheme!r}; {_ADDRESS_FORM}")
+    host, colon, port = rest.rpartition(":")
+    if not colon or not port.isdigit():
+        raise SweepError(f"--cluster {text}: no port number; {_ADDRESS_FORM}")
+    if not 1 <= int(port) <= 65535:
+        raise SweepError(f"--cluster {text}: port {port} is not in 1 … 65535")
+    if host.startswith("[") and host.endswith("]"):
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            raise SweepError(f"--cluster {text}: {host} is not an IPv6 address") from None
+        return
+    if re.fullmatch(r"[0-9.]+", host):
+        # All digits and dots: an IPv4 address, not a name (no top-level domain is numeric).
+        try:
+            ipaddress.IPv4Address(host)
+        except ValueError:
+            raise SweepError(f"--cluster {text}: {host} is not an IPv4 address") from None
+        return
+    if len(host) > 253 or not _HOST_NAME.match(host):
+        raise SweepError(
+            f"--cluster {text}: {host!r} is not a host name or address; {_ADDRESS_FORM}"
+        )
+
+
 class Runner:
     """Runs tasks in this process, on a local process pool or on a Dask cluster.
 
@@ -178,6 +339,8 @@ class Runner:
         self.workers = 1 if workers is None else int(workers)
         if self.workers < 1:
             raise SweepError(f"workers must be >= 1 (got {workers})")
+        if cluster is not None:
+            check_address(cluster)
         self.cluster = cluster
         self.connect_timeout = connect_timeout
         self.threads = threads
@@ -292,10 +455,12 @@ def connect(address: str, timeout: float = 10.0):
     Raises
     ------
     SweepError
-        If Dask is not installed.
+        If the address is malformed (:func:`check_address`, before Dask is imported), or
+        Dask is not installed.
     WorkerError
         If the scheduler cannot be reached within ``timeout`` seconds.
     """
+    check_address(address)
     try:
         # Dask is an optional extra (neurotrack[cluster]), needed only with --cluster.
         from dask.distributed import Client

@@ -2,7 +2,9 @@
 
 :func:`run_montecarlo` runs it (on any :mod:`~neurotrack.experiments.executor`) and
 gives a :class:`MonteCarloResult`; :func:`neurotrack.io.experiments.write_montecarlo`
-writes its directory and figures.
+writes its directory and figures.  A request whose memory estimate
+(:func:`montecarlo_memory`) exceeds the limit of
+:func:`neurotrack.experiments.executor.check_memory` is refused before anything runs.
 """
 
 from __future__ import annotations
@@ -15,19 +17,62 @@ import numpy as np
 
 from neurotrack.batch import BatchResult
 from neurotrack.experiments.errors import SweepError
-from neurotrack.experiments.executor import DEFAULT_CHUNK, Runner, pack_tasks
+from neurotrack.experiments.executor import (
+    DEFAULT_CHUNK,
+    Runner,
+    check_memory,
+    concurrent_robots,
+    pack_tasks,
+    robot_bytes,
+)
 from neurotrack.experiments.stats import describe, nees_band
 from neurotrack.experiments.tables import csv_text, run_rows
-from neurotrack.layout import METRIC_NAMES, METRIC_UNITS
+from neurotrack.layout import METRIC_NAMES, METRIC_UNITS, N_METRICS
 from neurotrack.scenario import Scenario, scenario_to_toml
 
 KEPT_ROWS = 200
 """About how many rows of each run's position error and NEES a Monte Carlo keeps."""
 
 
+ROW_TEXT_BYTES = 3_500
+"""Memory of one row of ``runs.csv`` while the table is made, bytes: its cells as Python
+strings, then its text (3.3 kB measured with tracemalloc for 29 metrics)."""
+
+RUN_OVERHEAD_BYTES = 400
+"""Memory per run beyond its arrays and its row, bytes (measured: 355 B)."""
+
+
 def default_keep_every(n_steps: int) -> int:
     """The k that keeps about :data:`KEPT_ROWS` rows of ``n_steps + 1``."""
     return max(1, round(n_steps / KEPT_ROWS))
+
+
+def montecarlo_memory(n_runs: int, n_steps: int, keep_every: int, robots_at_once: int) -> int:
+    """Estimated peak memory of a Monte Carlo, bytes, beyond the program's own.
+
+    Per run, its arrays (seed, diverged, metrics and the kept position error and NEES
+    rows, float64) twice (the tasks' outputs and their concatenation; the heap does not
+    give the first back before ``runs.csv`` is made), its :data:`ROW_TEXT_BYTES` of
+    ``runs.csv`` and :data:`RUN_OVERHEAD_BYTES`; and the log and noise draws of every
+    robot simulated at once (:func:`neurotrack.experiments.executor.robot_bytes`).
+    Measured peak resident memory, less that of a 10-run Monte Carlo, was 0.79 to 0.86
+    of this for 10⁵ to 4·10⁵ runs of 21 and 201 kept rows.
+
+    Parameters
+    ----------
+    n_runs : int
+    n_steps : int
+        Steps of each run.
+    keep_every : int
+        Every k-th of the ``n_steps + 1`` rows is kept.
+    robots_at_once : int
+        Robots simulated at the same time on this machine
+        (:func:`neurotrack.experiments.executor.concurrent_robots`).
+    """
+    kept = n_steps // keep_every + 1
+    arrays = 8 + 1 + 8 * N_METRICS + 2 * 8 * kept
+    per_run = 2 * arrays + ROW_TEXT_BYTES + RUN_OVERHEAD_BYTES
+    return int(n_runs) * per_run + int(robots_at_once) * robot_bytes(n_steps)
 
 
 def _kept(values: np.ndarray | None) -> np.ndarray:
@@ -132,6 +177,7 @@ def run_montecarlo(
     keep_every: int | None = None,
     threads: int | None = None,
     on_progress: Callable[[int], None] | None = None,
+    max_memory: float | None = None,
 ) -> MonteCarloResult:
     """Run ``scenario`` with seeds ``sim.seed + 0 … sim.seed + n_runs - 1``.
 
@@ -153,6 +199,10 @@ def run_montecarlo(
         out over a pool's processes).
     on_progress : callable, optional
         Called with the number of robots of each finished task.
+    max_memory : float, optional
+        Largest memory estimate (:func:`montecarlo_memory`) accepted, GB (10⁹ bytes);
+        default 3/4 of this machine's memory
+        (:data:`neurotrack.experiments.executor.MEMORY_FRACTION`).
 
     Returns
     -------
@@ -162,7 +212,8 @@ def run_montecarlo(
     Raises
     ------
     SweepError
-        ``n_runs``, ``chunk`` or ``workers`` below 1.
+        ``n_runs``, ``chunk``, ``workers`` or ``keep_every`` below 1; a memory estimate
+        above the limit (before anything runs).
     WorkerError
         A worker process died.
     """
@@ -171,6 +222,16 @@ def run_montecarlo(
     if chunk < 1:
         raise SweepError(f"chunk must be >= 1 (got {chunk})")
     keep = default_keep_every(scenario.n_steps) if keep_every is None else int(keep_every)
+    if keep < 1:
+        raise SweepError(f"keep_every must be >= 1 (got {keep_every})")
+    check_memory(
+        montecarlo_memory(
+            n_runs, scenario.n_steps, keep, concurrent_robots(workers, threads, n_runs, chunk)
+        ),
+        f"the Monte Carlo of {n_runs:,} runs",
+        "ask for fewer runs",
+        max_memory,
+    )
     seeds = int(scenario.sim.seed) + np.arange(n_runs, dtype=np.int64)
     tasks = pack_tasks([(0, scenario_to_toml(scenario), seeds)], chunk)
     parts: dict[int, dict] = {}
