@@ -96,6 +96,7 @@ MARKS: dict[str, dict[str, set[str]]] = {
         "test_scenario.py": {
             "test_random_scenarios_round_trip",
         },
+        "test_experiment_limits.py": {"test_memory_estimates_cover_what_the_requests_allocate"},
         "test_sweep.py": {
             "test_cli_grid_errors",
             "test_dask_cluster_gives_the_same_table",

@@ -232,11 +232,12 @@ def test_sweep_table_is_the_batch_kernels_output(tmp_path):
             np.testing.assert_allclose(got, expected[stat], rtol=1e-12, atol=0)
 
     cells = read_csv(tmp_path / "s" / "cells.csv")
+    # The values the cells run with: controller.c2 is a float, given as 5 and 20.
     assert [(c["cell"], c["controller.c2"], c["sensors.pose_std"]) for c in cells] == [
-        ("cell-000", "5", "0.01"),
-        ("cell-001", "5", "0.05"),
-        ("cell-002", "20", "0.01"),
-        ("cell-003", "20", "0.05"),
+        ("cell-000", "5.0", "0.01"),
+        ("cell-001", "5.0", "0.05"),
+        ("cell-002", "20.0", "0.01"),
+        ("cell-003", "20.0", "0.05"),
     ]
     assert [p.name for p in outcome.figures] == ["sweep_pose_estimate_rmse.png"]
     assert (tmp_path / "s" / "figures" / "sweep_pose_estimate_rmse.png").stat().st_size > 0
@@ -429,7 +430,9 @@ def test_cell_file_that_does_not_match_the_plan_is_refused(tmp_path):
     run_sweep(plan, tmp_path / "s", workers=1, figures=False)
     cell = tmp_path / "s" / "cells" / "cell-001.csv"
     text = cell.read_text()
-    cell.write_text(text.replace("\ncell-001,20,1,", "\ncell-001,20,7,"))
+    changed = text.replace("\ncell-001,20.0,1,", "\ncell-001,20.0,7,")
+    assert changed != text
+    cell.write_text(changed)
     with pytest.raises(SweepError, match="cell-001.csv"):
         run_sweep(plan, tmp_path / "s", workers=1, figures=False)
     # Removing the file recomputes the cell, and the table is whole again.
