@@ -263,6 +263,18 @@ def test_other_scenario_settings_and_seeds_are_named(tmp_path):
     more = plan_sweep("report", {"controller.c1": (1.0, 2.0)}, 3, SHORT_SET)
     with pytest.raises(SweepError, match="--runs-per-cell: 2 in it, 3 asked"):
         run_sweep(more, tmp_path / "s")
+    wider = plan_sweep("report", {"controller.c1": (1.0, 2.0, 4.0)}, 2, SHORT_SET)
+    with pytest.raises(
+        SweepError, match=r"controller\.c1: 1\.0, 2\.0 in it, 1\.0, 2\.0, 4\.0 asked"
+    ):
+        run_sweep(wider, tmp_path / "s")
+    keys = plan_sweep(
+        "report", {"controller.c1": (1.0, 2.0), "controller.c2": (5.0,)}, 2, SHORT_SET
+    )
+    with pytest.raises(
+        SweepError, match="grid's keys: controller.c1 in it, controller.c1, controller.c2"
+    ):
+        run_sweep(keys, tmp_path / "s")
 
 
 def test_cell_files_of_the_old_spelling_resume_and_tables_agree(tmp_path):

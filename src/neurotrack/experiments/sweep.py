@@ -537,7 +537,7 @@ def _differences(old: dict, new: dict) -> list[str]:
         ]
     if old["runs_per_cell"] != new["runs_per_cell"]:
         found.append(f"--runs-per-cell: {old['runs_per_cell']} in it, {new['runs_per_cell']} asked")
-    if found:
+    if found or len(old["cells"]) != len(new["cells"]):
         return found
     seed = next(
         (
@@ -616,7 +616,7 @@ def _check_manifest(out: Path, manifest: dict) -> None:
         new = json.loads(json.dumps(manifest))
         shared = [k for k in new if k != "scenario"]  # "scenario" only words the message
         if set(old) - {"scenario"} != set(shared) or not all(_same(old[k], new[k]) for k in shared):
-            what = _differences(old, new) if len(old["cells"]) == len(new["cells"]) else []
+            what = _differences(old, new)
             raise SweepError(
                 f"{out} holds a different sweep ({'; '.join(what) or 'another format'}); its "
                 "finished cells would not match. Use another --out, or remove the directory "
