@@ -506,6 +506,15 @@ def _interrupts(out: Path) -> Iterator[None]:
         raise _fail(f"interrupted; nothing was written to {out}", code) from None
 
 
+def _check_cluster(cluster: str | None) -> None:
+    """A --cluster address that is not one is refused before any planning or tuning."""
+    if cluster is not None:
+        from neurotrack.experiments.executor import check_address
+
+        with _exit_codes():
+            check_address(cluster)
+
+
 Workers = Annotated[
     int | None,
     typer.Option(
@@ -695,6 +704,7 @@ def sweep(
 
     with _exit_codes():
         check_metric(metric)
+    _check_cluster(cluster)
     with _exit_codes(), _warnings_to_stderr():
         plan = plan_sweep(
             scenario,
@@ -906,6 +916,7 @@ def benchmark(
     )
     from neurotrack.io.benchmark import write_benchmark
 
+    _check_cluster(cluster)
     with _exit_codes(), _warnings_to_stderr():
         plan = plan_benchmark(
             load_suite(suite),
