@@ -66,7 +66,7 @@ LAYERS: dict[str, int] = {
 
 # Optional extras: imported where they are used, so the package works without them.
 OPTIONAL_EXTRAS = frozenset(
-    {"mujoco", "dask", "distributed", "pyarrow", "pandas", "osqp", "optuna"}
+    {"mujoco", "dask", "distributed", "pyarrow", "pandas", "osqp", "optuna", "rosbags", "gymnasium"}
 )
 
 # Modules allowed to defer imports of lower neurotrack layers into functions: module -> the
