@@ -384,7 +384,7 @@ def test_drawing_twice_gives_the_same_png(tmp_path, single, pareto, before_after
 
 def test_save_tune_figures_writes_what_applies(tmp_path, single, pareto, before_after):
     one = tune.save_tune_figures(single, tmp_path / "one")
-    assert [p.name for p in one] == ["tune_history.png", "tune_importances.png"]
+    assert [p.name for p in one] == ["history.png", "importances.png"]
     two = tune.save_tune_figures(
         pareto, tmp_path / "two", before=before_after[0], after=before_after[1]
     )

@@ -8,7 +8,6 @@ import json
 import math
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -589,8 +588,8 @@ def test_write_tune_without_a_best_point_removes_an_old_best_toml(tmp_path):
 
 
 def test_figures_are_drawn_through_the_plots_module(tmp_path, monkeypatch):
-    # A stand-in for neurotrack.plots.tune (whose figures test_plots_tune.py checks) records
-    # what write_tune asks of it.
+    # Stand-ins for the figures of neurotrack.plots.tune (which test_plots_tune.py checks)
+    # record what write_tune asks of it.
     calls: list[str] = []
 
     def drawer(name):
@@ -604,10 +603,8 @@ def test_figures_are_drawn_through_the_plots_module(tmp_path, monkeypatch):
 
         return draw
 
-    fake = types.ModuleType("fake_tune_plots")
     for name in ("history", "pareto", "importances", "before_after"):
-        setattr(fake, f"figure_{name}", drawer(name))
-    monkeypatch.setattr(io_tune, "tune_plots", fake)
+        monkeypatch.setattr(io_tune.tune_plots, f"figure_{name}", drawer(name))
     spec = plan_tune(
         short(),
         ["controller.c1=0.5:5", "controller.c3=1:5"],

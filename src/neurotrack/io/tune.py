@@ -91,25 +91,13 @@ def prepare_tune_dir(spec: TuneSpec, out_dir: str | os.PathLike, force: bool = F
 
 
 def _save_figures(result: TuneResult, folder: Path) -> list[Path]:
-    plots = tune_plots
     spec = result.spec
-    folder.mkdir(parents=True, exist_ok=True)
-    figures = {"history": plots.figure_history(result.study)}
-    if len(spec.objectives) > 1:
-        figures["pareto"] = plots.figure_pareto(result.study, list(spec.objectives))
-    if len(spec.params) > 1:
-        figures["importances"] = plots.figure_importances(result.study)
+    before = after = None
     if result.best_scenario is not None:
         seed = int(spec.heldout_seeds[0])
         before = simulate(with_overrides(spec.scenario, {"sim.seed": seed}, "held-out seed"))
-        figures["before_after"] = plots.figure_before_after(before, simulate(result.best_scenario))
-    paths = []
-    for name, fig in figures.items():
-        path = folder / f"{name}.png"
-        fig.savefig(path, dpi=120)
-        fig.clf()
-        paths.append(path)
-    return paths
+        after = simulate(result.best_scenario)
+    return tune_plots.save_tune_figures(result.study, folder, before=before, after=after)
 
 
 def summary_text(result: TuneResult, indent: int | None = 2) -> str:

@@ -5,12 +5,12 @@ scenario's run before and after tuning; :data:`TUNE_FIGURES` and :func:`save_tun
 =========================  ==========================================================
 file stem                  figure
 =========================  ==========================================================
-tune_history               objective per trial and the best so far, one axes per
+history                    objective per trial and the best so far, one axes per
                            objective; failed trials as marks along the bottom
-tune_pareto                two objectives: every trial as a dot, the Pareto front
+pareto                     two objectives: every trial as a dot, the Pareto front
                            highlighted; infeasible trials marked apart
-tune_importances           parameter importances (PED-ANOVA), one axes per objective
-tune_before_after          path, position error and v command of the scenario's
+importances                parameter importances (PED-ANOVA), one axes per objective
+before_after               path, position error and v command of the scenario's
                            gains against the tuned gains
 =========================  ==========================================================
 
@@ -584,13 +584,17 @@ def figure_before_after(before: Result, after: Result) -> Figure:
 
 TUNE_FIGURES: Mapping[str, Callable[..., Figure]] = MappingProxyType(
     {
-        "tune_history": figure_history,
-        "tune_pareto": figure_pareto,
-        "tune_importances": figure_importances,
-        "tune_before_after": figure_before_after,
+        "history": figure_history,
+        "pareto": figure_pareto,
+        "importances": figure_importances,
+        "before_after": figure_before_after,
     }
 )
 """File stem -> figure function (the first three take the study, the last two Results)."""
+
+
+def _trial_params(study) -> set[str]:
+    return {name for t in study.get_trials(deepcopy=False) for name in t.params}
 
 
 def save_tune_figures(
@@ -600,11 +604,13 @@ def save_tune_figures(
     before: Result | None = None,
     after: Result | None = None,
 ) -> list[Path]:
-    """Write the figures of a tuning study as ``out_dir/<stem>.png`` (atomically).
+    """Write the figures of a tuning study as ``out_dir/<stem>.png`` (atomically): the
+    one implementation, which ``neurotrack tune`` uses for ``OUT/figures``.
 
-    ``tune_history`` and ``tune_importances`` always; ``tune_pareto`` when the study has two
-    or more objectives (its first two); ``tune_before_after`` when both runs are given.
-    ``out_dir`` is created if needed.
+    ``history`` always; ``pareto`` when the study has two or more objectives (its first
+    two); ``importances`` when the trials draw two or more parameters (one parameter has
+    all the importance); ``before_after`` when both runs are given.  ``out_dir`` is
+    created if needed.
 
     Returns
     -------
@@ -613,12 +619,13 @@ def save_tune_figures(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs: list[tuple[str, Callable[[], Figure]]] = [("tune_history", lambda: figure_history(study))]
+    jobs: list[tuple[str, Callable[[], Figure]]] = [("history", lambda: figure_history(study))]
     if len(study.directions) >= 2:
-        jobs.append(("tune_pareto", lambda: figure_pareto(study)))
-    jobs.append(("tune_importances", lambda: figure_importances(study)))
+        jobs.append(("pareto", lambda: figure_pareto(study)))
+    if len(_trial_params(study)) >= 2:
+        jobs.append(("importances", lambda: figure_importances(study)))
     if before is not None and after is not None:
-        jobs.append(("tune_before_after", lambda: figure_before_after(before, after)))
+        jobs.append(("before_after", lambda: figure_before_after(before, after)))
     paths = []
     for stem, build in jobs:
         fig = build()
