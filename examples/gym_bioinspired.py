@@ -18,7 +18,7 @@ import gymnasium
 import numpy as np
 
 import neurotrack as nt
-import neurotrack.gym  # noqa: F401  (registers neurotrack/Tracking-v0)
+import neurotrack.gym  # registers neurotrack/Tracking-v0
 from neurotrack.control.backstepping import (
     kinematic_command,
     kinematic_command_rate,

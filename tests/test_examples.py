@@ -39,3 +39,12 @@ def test_python_controller(tmp_path):
     assert len(rows) == 3
     for name, _, mine, _, compiled in rows:
         assert abs(float(mine) - float(compiled)) <= 1e-6 * abs(float(compiled)), name
+
+
+def test_gym_bioinspired(tmp_path):
+    out = _run("gym_bioinspired.py", "--duration", "3", "--rate", "20", cwd=tmp_path)
+    rows = [line.split() for line in out.splitlines() if "policy" in line]
+    assert len(rows) > 20
+    for name, _, mine, _, compiled in rows:
+        # The policy's run is the compiled law's, bit for bit (repr round-trips a float).
+        assert mine == compiled, name

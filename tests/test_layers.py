@@ -56,6 +56,8 @@ LAYERS: dict[str, int] = {
     "neurotrack.plots.*": 6,
     "neurotrack.animation": 6,
     "neurotrack.render": 6,
+    # L6 too: the Gymnasium environment (the loop in stretches; render by the animation).
+    "neurotrack.gym": 6,
     # L7: run, comparison, Monte Carlo and sweep directories (files and figures).
     "neurotrack.io.*": 7,
     "neurotrack.outputs": 7,

@@ -71,9 +71,7 @@ try:
     import gymnasium
     from gymnasium import spaces
 except ImportError as exc:  # pragma: no cover - depends on the environment
-    raise ImportError(
-        "neurotrack.gym needs gymnasium: pip install 'neurotrack[gym]'"
-    ) from exc
+    raise ImportError("neurotrack.gym needs gymnasium: pip install 'neurotrack[gym]'") from exc
 
 from neurotrack.animation import _Scene
 from neurotrack.control.tracking_error import tracking_error
@@ -133,7 +131,8 @@ class TrackingEnv(gymnasium.Env):
         The scenario cannot be loaded or is not valid.
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
+    # gymnasium reads the class's metadata; each instance replaces it with its own fps.
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}  # noqa: RUF012
 
     def __init__(
         self,
@@ -196,6 +195,7 @@ class TrackingEnv(gymnasium.Env):
         else:
             limit = max_torque if robot.torque_limit is None else float(robot.torque_limit)
             high = np.array([limit, limit])
+        self._n_action = high.size
         self.action_space = spaces.Box(-high, high, dtype=np.float64)
         obs_high = np.full(len(OBSERVATION), np.inf)
         obs_high[2] = math.pi
@@ -264,9 +264,9 @@ class TrackingEnv(gymnasium.Env):
         if run is None or self._done:
             raise RunError("TrackingEnv.step: the run has ended or not started; call reset()")
         values = np.asarray(action, dtype=np.float64).reshape(-1)
-        if values.shape != self.action_space.shape or not np.all(np.isfinite(values)):
+        if values.size != self._n_action or not np.all(np.isfinite(values)):
             raise InputError(
-                f"TrackingEnv.step: the action must be {self.action_space.shape[0]} finite "
+                f"TrackingEnv.step: the action must be {self._n_action} finite "
                 f"numbers ({self.action}), got {action!r}"
             )
         run.state.command[:] = self._command(values)
@@ -292,9 +292,10 @@ class TrackingEnv(gymnasium.Env):
                 truncated, info["reason"] = True, "duration"
         obs = self._observation()
         info["t"] = float(self._time())
-        reward = -(
-            obs[0] * obs[0] + obs[1] * obs[1] + self.heading_weight * obs[2] * obs[2]
-        ) - self.effort_weight * effort
+        reward = (
+            -(obs[0] * obs[0] + obs[1] * obs[1] + self.heading_weight * obs[2] * obs[2])
+            - self.effort_weight * effort
+        )
         return obs, float(reward), terminated, truncated, info
 
     def _command(self, values: np.ndarray) -> np.ndarray:
@@ -324,7 +325,9 @@ class TrackingEnv(gymnasium.Env):
             return tuple(float(v) for v in p[5:10]), tuple(float(v) for v in p[10:17])
         # The run ended: the last row it logged (the last finite one when it diverged).
         row = run.log[run.k - 1]
-        est = tuple(float(row[_C[c]]) for c in ("x_hat", "y_hat", "theta_hat", "v_hat", "omega_hat"))
+        est = tuple(
+            float(row[_C[c]]) for c in ("x_hat", "y_hat", "theta_hat", "v_hat", "omega_hat")
+        )
         ref = tuple(
             float(row[_C[c]]) for c in ("x_ref", "y_ref", "theta_ref", "v_ref", "omega_ref")
         )
