@@ -12,6 +12,7 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 import neurotrack as nt  # noqa: E402
+from neurotrack.control.protocol import Estimate, ReferenceState  # noqa: E402
 from neurotrack.errors import InputError, RunError  # noqa: E402
 from neurotrack.gym import ACTIONS, ENV_ID, TrackingEnv  # noqa: E402
 from neurotrack.simulate import SimulationError  # noqa: E402
@@ -228,3 +229,59 @@ def test_example_policy_has_the_compiled_laws_metrics(rate):
     for name, value in compiled.items():
         # Bit for bit: the same kernels on the same numbers in the same order.
         assert mine[name] == value or (math.isnan(mine[name]) and math.isnan(value)), name
+
+
+class _Law:
+    """A Python controller with a command that depends on the estimate (for the log test)."""
+
+    def reset(self, scenario):
+        pass
+
+    def command(self, t, estimate, reference):
+        return (reference.v + 0.3 * math.sin(t), reference.omega - 0.2 * estimate.omega, 0.1, -0.2)
+
+
+@pytest.mark.parametrize("rate", [None, 20.0])
+def test_env_run_is_simulates_run_with_the_same_commands(rate):
+    # The environment runs the same compiled loop: a policy giving a Python controller's
+    # commands records simulate()'s log, every column, bit for bit.
+    overrides = {} if rate is None else {"controller.rate": rate}
+    scenario = _short(1.0, **overrides)
+    env = TrackingEnv(scenario, action="command")
+    law = _Law()
+    env.reset(seed=scenario.sim.seed)
+    while True:
+        t = env.unwrapped.result().data.shape[0] * scenario.sim.dt
+        est = Estimate(*env.estimate)
+        ref = ReferenceState(*env.reference)
+        *_, terminated, truncated, _ = env.step(np.array(law.command(t, est, ref)))
+        if terminated or truncated:
+            break
+    expected = nt.simulate(scenario, controller=_Law()).data
+    assert np.array_equal(env.result().data, expected, equal_nan=True)
+
+
+def test_reset_without_seed_uses_the_scenarios_seed_first():
+    scenario = _short(0.3)
+    env = TrackingEnv(scenario)
+    first, info = env.reset()
+    assert info["seed"] == scenario.sim.seed
+    again, _ = env.reset(seed=scenario.sim.seed)
+    assert np.array_equal(first, again)
+    _, info = env.reset()
+    assert info["seed"] != scenario.sim.seed
+
+
+def test_terminated_when_the_mujoco_robot_tips_over():
+    pytest.importorskip("mujoco")
+    scenario = nt.load_scenario("mujoco_report", overrides={"sim.duration": 3.0})
+    env = TrackingEnv(scenario)
+    env.reset(seed=0)
+    # Spinning at 10⁴ rad/s (no torque limit) lifts the robot about its axle.
+    while True:
+        _, _, terminated, truncated, info = env.step(np.array([0.0, 1e4]))
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and info["reason"] == "tipped"
+    with pytest.raises(SimulationError, match="tipped over"):
+        nt.simulate(scenario, controller=_Constant(0.0, 1e4))
