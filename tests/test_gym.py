@@ -200,6 +200,12 @@ def test_torques_need_an_update_every_step_and_kinematic_is_refused():
         TrackingEnv(_short(0.3, **{"sim.mode": "kinematic", "estimator.kind": "oracle"}))
 
 
+@pytest.mark.parametrize("seed", [-1, 2**62, 1.5])
+def test_a_seed_outside_sim_seeds_range_is_refused(seed):
+    with pytest.raises(InputError, match=r"seed must be an integer in \[0, 2\*\*62\)"):
+        TrackingEnv(_short(0.3)).reset(seed=seed)
+
+
 def test_non_finite_or_misshapen_action_is_refused():
     env = TrackingEnv(_short(0.3))
     env.reset(seed=0)

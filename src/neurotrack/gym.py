@@ -83,6 +83,7 @@ from neurotrack.params import PLANT, PLANT_MUJOCO, PYTHON
 from neurotrack.plants.mujoco import build_plant
 from neurotrack.result import Result
 from neurotrack.scenario import Scenario, load_scenario
+from neurotrack.scenario.schema import SEED_LIMIT
 from neurotrack.simulate import revalidate
 
 __all__ = ["ACTIONS", "ENV_ID", "OBSERVATION", "TrackingEnv"]
@@ -202,6 +203,7 @@ class TrackingEnv(gymnasium.Env):
         self.observation_space = spaces.Box(-obs_high, obs_high, dtype=np.float64)
         self._seeded_once = False
         self._run: Any = None
+        self._done = False
 
     # -- the run ---------------------------------------------------------------------
 
@@ -217,18 +219,27 @@ class TrackingEnv(gymnasium.Env):
         options : dict, optional
             Unused.
 
+        Raises
+        ------
+        neurotrack.errors.InputError
+            A seed that is not an integer in [0, 2⁶²).
+
         Returns
         -------
         tuple
             (observation, info); info holds ``"t"`` = 0 s and ``"seed"``.
         """
+        if seed is not None and not (isinstance(seed, (int, np.integer)) and 0 <= seed < SEED_LIMIT):
+            raise InputError(
+                f"TrackingEnv.reset: seed must be an integer in [0, 2**62) (sim.seed), got {seed!r}"
+            )
         super().reset(seed=seed)
         if seed is not None:
             run_seed = int(seed)
         elif not self._seeded_once:
             run_seed = int(self.scenario.sim.seed)
         else:
-            run_seed = int(self.np_random.integers(0, 2**62))
+            run_seed = int(self.np_random.integers(0, SEED_LIMIT))
         self._seeded_once = True
         scenario = self.scenario.model_copy(
             update={"sim": self.scenario.sim.model_copy(update={"seed": run_seed})}
