@@ -229,7 +229,8 @@ class TrackingEnv(gymnasium.Env):
         tuple
             (observation, info); info holds ``"t"`` = 0 s and ``"seed"``.
         """
-        if seed is not None and not (isinstance(seed, (int, np.integer)) and 0 <= seed < SEED_LIMIT):
+        integer = isinstance(seed, (int, np.integer))
+        if seed is not None and not (integer and 0 <= seed < SEED_LIMIT):
             raise InputError(
                 f"TrackingEnv.reset: seed must be an integer in [0, 2**62) (sim.seed), got {seed!r}"
             )
