@@ -384,8 +384,8 @@ class TrackingEnv(gymnasium.Env):
     def render(self) -> np.ndarray | None:
         """The run so far in the animation's plan view, an (H, W, 3) uint8 image.
 
-        None unless ``render_mode="rgb_array"``. Each call draws a new figure (about a
-        tenth of a second), so render sparingly in training.
+        None unless ``render_mode="rgb_array"``. Each call draws a new figure (about 0.2 s
+        on the report scenario), so render sparingly in training.
         """
         if self.render_mode != "rgb_array":
             return None
