@@ -47,6 +47,7 @@ LAYERS: dict[str, int] = {
     # L4: scenario -> kernel records, one run, many runs, the run record.
     "neurotrack.lowering": 4,
     "neurotrack.simulate": 4,
+    "neurotrack.tracker": 4,
     "neurotrack.batch": 4,
     "neurotrack.result": 4,
     # L5: several runs compared, Monte Carlo and sweeps.

@@ -45,8 +45,6 @@ from neurotrack.loop import _held, _law, _next_state
 from neurotrack.lowering import kernel_inputs
 from neurotrack.model import saturate_torques
 from neurotrack.params import (
-    DYNAMIC,
-    ORACLE,
     PLANT,
     PLANT_MUJOCO,
     PURE_PURSUIT,
@@ -55,6 +53,7 @@ from neurotrack.params import (
     is_external,
 )
 from neurotrack.reference import reference_state
+from neurotrack.simulate import revalidate
 
 MAX_ADVANCE = 1_000_000
 """Most loop steps one call may move the tracker on (10⁴ s at dt = 0.01 s): a larger jump is
@@ -133,7 +132,9 @@ def _predict(
 def _fuse_twist(est, use_kf, twist_hat, twist_cov, reading):
     """The twist reading into the KF (gated), or taken as the estimate without a KF."""
     if use_kf:
-        _, ok = kf_update(twist_hat, twist_cov, reading, est.kf_r, est.gate_twist, twist_hat, twist_cov)
+        _, ok = kf_update(
+            twist_hat, twist_cov, reading, est.kf_r, est.gate_twist, twist_hat, twist_cov
+        )
         return ok
     twist_hat[:] = reading
     return True
@@ -331,8 +332,6 @@ class Tracker:
     """
 
     def __init__(self, scenario, pose0=None, twist0=None) -> None:
-        from neurotrack.simulate import revalidate
-
         scenario = revalidate(scenario, "Tracker")
         if scenario.sim.mode != "dynamic":
             raise InputError(
@@ -355,7 +354,6 @@ class Tracker:
                 "Tracker: controller.kind must be a compiled law (bioinspired, conventional, "
                 f"pure_pursuit, lqr), got {scenario.controller.kind!r}"
             )
-        assert inputs.sim.mode == DYNAMIC and inputs.est.kind != ORACLE
         est = inputs.est
         self.scenario = scenario
         self._inputs = inputs
@@ -396,7 +394,7 @@ class Tracker:
         return cls(scenario, pose0, twist0)
 
     def _step_of(self, method: str, t) -> int:
-        return int(math.floor(_time(method, t) / self.dt + 0.5))
+        return math.floor(_time(method, t) / self.dt + 0.5)
 
     def _command_now(self) -> TrackerCommand:
         out = self._out
