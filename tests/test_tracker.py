@@ -71,7 +71,11 @@ CASES = {
 
 def _tracker_for(scenario) -> Tracker:
     """A tracker starting from the simulated run's initial estimate (its random error)."""
-    inputs, draws = kernel_inputs(scenario)
+    # The estimator's records and the noise streams do not depend on the plant.
+    ideal = scenario.model_copy(
+        update={"plant": scenario.plant.model_copy(update={"kind": "ideal"})}
+    )
+    inputs, draws = kernel_inputs(ideal)
     pose0, twist0 = initial_estimate(inputs.est, draws.initial)
     return Tracker(scenario, pose0=pose0, twist0=twist0)
 
@@ -118,6 +122,17 @@ def test_tracker_reproduces_the_simulated_run(case):
     np.testing.assert_array_equal(commands[:, 4:6], cut)
     if scenario.actuator.model_dump() == load_scenario("report").actuator.model_dump():
         np.testing.assert_array_equal(commands[:, 4:6], log[:, [C_TR, C_TL]])
+
+
+def test_tracker_reproduces_a_mujoco_run():
+    # The robot's computer does not depend on the plant it drives.
+    pytest.importorskip("mujoco")
+    scenario = load_scenario("mujoco_report", overrides={"sim.duration": 1.0})
+    log = simulate(scenario).data
+    estimates, commands = _replay(_tracker_for(scenario), log)
+    np.testing.assert_array_equal(estimates, log[:, [C_XH, C_YH, C_THH, C_VH, C_WH]])
+    np.testing.assert_array_equal(commands[:, :4], log[:, [C_VC, C_WC, C_VCD, C_WCD]])
+    np.testing.assert_array_equal(commands[:, 4:6], log[:, [C_TR, C_TL]])
 
 
 def _run(name="report", **overrides):
@@ -244,3 +259,12 @@ def test_scenarios_without_a_filter_or_compiled_law_are_refused(overrides, words
     scenario = load_scenario("report", overrides=overrides)
     with pytest.raises(InputError, match=words):
         Tracker(scenario)
+
+
+@pytest.mark.parametrize(
+    ("pose0", "twist0", "words"),
+    [([0.0, 0.0], None, "pose0"), (None, [0.0, math.nan], "twist0")],
+)
+def test_bad_initial_estimates_raise_a_clear_input_error(pose0, twist0, words):
+    with pytest.raises(InputError, match=words):
+        Tracker(_run()[0], pose0=pose0, twist0=twist0)

@@ -313,8 +313,8 @@ class Tracker:
 
     Attributes
     ----------
-    step : int
-        The step k_f the filters are at (time ``step * dt``).
+    dt : float
+        The loop step ``sim.dt``, s.
     rejected : int
         Readings refused by the NIS gate (``estimator.gate_probability``).
     stale : int
@@ -381,7 +381,7 @@ class Tracker:
             np.empty((7, 3)),
             np.empty((5, 3, 3)),
         )
-        self.step = 0
+        self._step = 0
         self._commanded: TrackerCommand | None = None
         self.rejected = 0
         self.stale = 0
@@ -400,7 +400,7 @@ class Tracker:
         out = self._out
         _control(
             self._inputs,
-            self.step,
+            self._step,
             self._pose_hat,
             self._twist_hat,
             self._tau,
@@ -410,7 +410,7 @@ class Tracker:
             out,
         )
         self._commanded = TrackerCommand(
-            self.step * self.dt,
+            self._step * self.dt,
             float(out[0]),
             float(out[1]),
             float(out[2]),
@@ -423,13 +423,13 @@ class Tracker:
 
     def _advance(self, method: str, k: int) -> None:
         """Run the steps between the tracker's and k as the loop does: command, predict."""
-        if k - self.step > MAX_ADVANCE:
+        if k - self._step > MAX_ADVANCE:
             raise InputError(
-                f"Tracker.{method}: t = {k * self.dt:.6g} s is {k - self.step} steps after the "
-                f"tracker's {self.step * self.dt:.6g} s (at most {MAX_ADVANCE}); t is seconds "
+                f"Tracker.{method}: t = {k * self.dt:.6g} s is {k - self._step} steps after the "
+                f"tracker's {self._step * self.dt:.6g} s (at most {MAX_ADVANCE}); t is seconds "
                 "since the reference's start, not a wall-clock time"
             )
-        while self.step < k:
+        while self._step < k:
             if self._commanded is None:
                 self._command_now()
             self.repairs += _predict(
@@ -446,7 +446,7 @@ class Tracker:
                 self._tau,
                 self._work,
             )
-            self.step += 1
+            self._step += 1
             self._commanded = None
 
     def feed_twist(self, t, reading) -> bool:
@@ -466,7 +466,7 @@ class Tracker:
         """
         z = _reading("feed_twist", reading, 2, "v, ω")
         k = self._step_of("feed_twist", t)
-        if k < self.step:
+        if k < self._step:
             self.stale += 1
             return False
         self._advance("feed_twist", k)
@@ -481,7 +481,7 @@ class Tracker:
         """
         z = _reading("feed_pose", reading, 3, "x, y, θ")
         k = self._step_of("feed_pose", t)
-        if k < self.step:
+        if k < self._step:
             self.stale += 1
             return False
         self._advance("feed_pose", k)
@@ -504,10 +504,10 @@ class Tracker:
             t not a finite number, or in a step before the tracker's (time went back).
         """
         k = self._step_of("command", t)
-        if k < self.step:
+        if k < self._step:
             raise InputError(
                 f"Tracker.command: t = {float(t):.6g} s is before the tracker's time "
-                f"{self.step * self.dt:.6g} s; commands go forward in time"
+                f"{self._step * self.dt:.6g} s; commands go forward in time"
             )
         self._advance("command", k)
         if self._commanded is not None:
@@ -530,6 +530,11 @@ class Tracker:
         return self._twist_cov.copy() if self._use_kf else np.zeros((2, 2))
 
     @property
+    def step(self) -> int:
+        """The loop step k_f the filters are at."""
+        return self._step
+
+    @property
     def time(self) -> float:
         """The tracker's time, ``step * dt``, s."""
-        return self.step * self.dt
+        return self._step * self.dt
