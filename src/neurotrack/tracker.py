@@ -6,11 +6,15 @@ the simulated robot: the twist filter (KF), the pose filter (UKF or EKF per
 its rate, its held command between updates, the torque law (55, 56) and the torque
 limit).  It calls the same compiled kernels in the same order as the loop, so driving it
 with the readings of a simulated run gives that run's estimates and commands bit for bit
-(``tests/test_tracker.py``).
+(``tests/test_tracker.py``).  The law, the hold and the neuron step are the loop's own step
+functions (``_law``, ``_held``, ``_next_state``); the order of the filter kernels is
+repeated from ``run_stretch``, whose loop keeps its arrays to itself for speed, so a
+change to that order is a change here too (the test fails otherwise).
 
 Time is in whole loop steps of ``sim.dt``: the KF's input matrix and process noise are
 compiled for one step (``est.kf_b``, ``est.kf_q``), so there is no exact-time predict.
-A time t belongs to the step k = round(t / dt); t is seconds since the reference's start.
+A time t belongs to the nearest step, k = ⌊t / dt + ½⌋; t is seconds since the reference's
+start.
 The tracker is at a step k_f.  Reaching a later step runs, for every step passed through,
 what the loop runs there: the controller at k_f (if not asked yet), then the predict to
 k_f + 1 (the KF with the torque commanded at k_f, the pose filter with the KF's posterior
