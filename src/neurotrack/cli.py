@@ -358,6 +358,49 @@ def animate(
     typer.echo(f"{n} frames written to {out}", err=True)
 
 
+class BagFormat(StrEnum):
+    """What `neurotrack export` writes."""
+
+    mcap = "mcap"
+    rosbag2 = "rosbag2"
+
+
+@app.command()
+def export(
+    run_dir: Annotated[Path, typer.Argument(help="A directory written by `neurotrack run`.")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out", help="The bag: a file ending in .mcap, or with --format rosbag2 a directory."
+        ),
+    ] = Path("run.mcap"),
+    fmt: Annotated[
+        BagFormat,
+        typer.Option(
+            "--format",
+            help="mcap: one MCAP file (Foxglove, ros2 bag, rosbags read it); rosbag2: a "
+            "bag directory, metadata.yaml and its MCAP storage file.",
+        ),
+    ] = BagFormat.mcap,
+    start_ns: Annotated[
+        int, typer.Option("--start-ns", min=0, help="ROS time of the run's t = 0, ns.")
+    ] = 0,
+    force: Annotated[bool, typer.Option("--force", help="Replace what is at --out.")] = False,
+) -> None:
+    """Export a saved run as a ROS 2 bag (needs the ros extra): truth, estimate, readings,
+    commands, torques, reference and tf; topics in docs/ros2_bags.md."""
+    from neurotrack.io.bags import check_out, require_rosbags, write_bag
+
+    with _exit_codes():
+        require_rosbags()
+        check_out(out, fmt.value, force)
+    result = _load_run(run_dir)
+    with _interrupts(out), _exit_codes(out):
+        counts = write_bag(result, out, fmt.value, force=force, start_ns=start_ns)
+    total = sum(counts.values())
+    typer.echo(f"{total} messages on {len(counts)} topics written to {out}", err=True)
+
+
 @app.command()
 def show(
     preset: Annotated[str, typer.Argument(help="A preset name (see `neurotrack list`).")],
