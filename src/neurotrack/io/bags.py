@@ -25,7 +25,7 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -77,7 +77,7 @@ BASE_LINK_ESTIMATE = "base_link_estimate"
 WHEEL_JOINTS = ("wheel_right", "wheel_left")
 """The wheel joints of :data:`TOPICS` ``/joint_states``, named as in the MuJoCo robot."""
 
-BAG_VERSION = 9
+BAG_VERSION: Literal[9] = 9
 """rosbag2 metadata version written (ROS 2 Jazzy's)."""
 
 
