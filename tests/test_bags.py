@@ -340,3 +340,10 @@ def test_a_failure_while_writing_leaves_nothing(run, tmp_path, monkeypatch):
         bags.write_bag(result, old, force=True)
     assert old.read_text(encoding="utf-8") == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["old.mcap"]
+
+
+def test_the_documentation_lists_every_topic():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "ros2_bags.md").read_text("utf-8")
+    rows = {line.split("|")[1].strip(" `"): line.split("|")[2].strip(" `")
+            for line in text.splitlines() if line.startswith("| `/")}  # fmt: skip
+    assert rows == {t.name: t.msgtype for t in bags.TOPICS}
