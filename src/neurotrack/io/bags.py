@@ -487,3 +487,168 @@ class _Messages:
                 )
             )
         return self.t["tf2_msgs/msg/TFMessage"](transforms=transforms)
+
+
+# ----------------------------------------------------------------------------- reading
+
+POSE_TYPES = (
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "geometry_msgs/msg/PoseStamped",
+)
+"""Message types a pose topic may have (:func:`read_series`)."""
+
+TWIST_TYPES = (
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/TwistWithCovarianceStamped",
+    "geometry_msgs/msg/TwistStamped",
+)
+"""Message types a twist topic may have (:func:`read_series`)."""
+
+ROLES = {"pose": POSE_TYPES, "twist": TWIST_TYPES}
+
+
+@dataclass(frozen=True)
+class BagSeries:
+    """The messages of one topic of a bag as arrays, in the order they were logged.
+
+    Attributes
+    ----------
+    topic, msgtype : str
+    role : {"pose", "twist"}
+        What was read: ``values`` holds (x, y, θ) for a pose, (v, ω) for a twist.
+    stamp_ns : ndarray of int64, shape (n,)
+        ``header.stamp`` of each message, ns of ROS time.
+    log_ns : ndarray of int64, shape (n,)
+        When the bag logged it, ns.
+    values : ndarray, shape (n, 3) or (n, 2)
+        Pose: x, y (m), θ = the yaw of the orientation (rad, in [-π, π]); twist: the
+        linear x (m/s) and angular z (rad/s) of the twist, in the message's own frame (the
+        child frame of an Odometry).
+    variances : ndarray, same shape as ``values``
+        The covariance's diagonal entries for those components (x, y, yaw: entries 0, 7,
+        35; linear x, angular z: 0, 35); NaN for a type without covariance.
+    """
+
+    topic: str
+    msgtype: str
+    role: str
+    stamp_ns: np.ndarray
+    log_ns: np.ndarray
+    values: np.ndarray
+    variances: np.ndarray
+
+
+def read_series(bag: str | os.PathLike, topics: dict[str, str]) -> dict[str, BagSeries]:
+    """Read pose and twist topics of a ROS 2 bag (an ``.mcap`` or ``.db3`` file, or a
+    rosbag2 directory) into arrays.
+
+    Parameters
+    ----------
+    bag : path
+    topics : dict
+        Topic name → role, ``"pose"`` (a type of :data:`POSE_TYPES`) or ``"twist"`` (of
+        :data:`TWIST_TYPES`).
+
+    Returns
+    -------
+    dict
+        Topic name → :class:`BagSeries`.
+
+    Raises
+    ------
+    InputError
+        ``rosbags`` is not installed; the bag is missing, not a bag, truncated or damaged,
+        or holds no messages; a topic is not in it, has no messages, or has a type its
+        role does not allow.  The message names the bag, the topic and what is allowed.
+    """
+    require_rosbags()
+    from rosbags.rosbag2 import Reader, ReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    for topic, role in topics.items():
+        if role not in ROLES:
+            raise InputError(f"topic {topic}: unknown role {role!r}; roles: pose, twist")
+    path = Path(bag)
+    if not path.exists():
+        raise InputError(f"{path}: no such bag (give an .mcap or .db3 file or a bag directory)")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    try:
+        with Reader(path) as reader:
+            types = {c.topic: c.msgtype for c in reader.connections}
+            if reader.message_count == 0:
+                raise InputError(f"{path}: the bag holds no messages")
+            for topic, role in topics.items():
+                _check_topic(path, topic, role, types)
+            wanted = [c for c in reader.connections if c.topic in topics]
+            rows: dict[str, list[tuple[int, int, tuple[float, ...], tuple[float, ...]]]] = {
+                topic: [] for topic in topics
+            }
+            for conn, when, raw in reader.messages(connections=wanted):
+                try:
+                    message = store.deserialize_cdr(raw, conn.msgtype)
+                except Exception as exc:  # a damaged payload: any failure of the decoder
+                    raise InputError(
+                        f"{path}: topic {conn.topic}: message {len(rows[conn.topic]) + 1} "
+                        f"cannot be decoded as {conn.msgtype} ({type(exc).__name__}: {exc})"
+                    ) from None
+                rows[conn.topic].append(_extract(message, conn.msgtype, topics[conn.topic], when))
+    except ReaderError as exc:
+        raise InputError(f"{path}: not a readable ROS 2 bag ({exc})") from None
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
+    series = {}
+    for topic, role in topics.items():
+        found = rows[topic]
+        if not found:
+            raise InputError(f"{path}: topic {topic} holds no messages")
+        stamp, log, values, variances = zip(*found, strict=True)
+        series[topic] = BagSeries(
+            topic=topic,
+            msgtype=types[topic],
+            role=role,
+            stamp_ns=np.array(stamp, dtype=np.int64),
+            log_ns=np.array(log, dtype=np.int64),
+            values=np.array(values, dtype=float),
+            variances=np.array(variances, dtype=float),
+        )
+    return series
+
+
+def _check_topic(path: Path, topic: str, role: str, types: dict[str, str]) -> None:
+    """InputError unless the bag has ``topic`` with a type that ``role`` allows."""
+    if topic not in types:
+        held = sorted(types)
+        shown = ", ".join(held[:8]) + (f" and {len(held) - 8} more" if len(held) > 8 else "")
+        raise InputError(f"{path}: no topic {topic}; the bag has {shown or 'no topics'}")
+    if types[topic] not in ROLES[role]:
+        raise InputError(
+            f"{path}: topic {topic} is {types[topic]}; a {role} topic must be one of "
+            f"{', '.join(ROLES[role])}"
+        )
+
+
+def _extract(
+    message: Any, msgtype: str, role: str, when: int
+) -> tuple[int, int, tuple[float, ...], tuple[float, ...]]:
+    """(header stamp ns, log ns, values, variances) of one message (see BagSeries)."""
+    stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+    nan = math.nan
+    if role == "pose":
+        if msgtype == "geometry_msgs/msg/PoseStamped":
+            pose, cov = message.pose, None
+        else:  # Odometry and PoseWithCovarianceStamped hold a PoseWithCovariance
+            pose, cov = message.pose.pose, message.pose.covariance
+        q = pose.orientation
+        # The yaw of a general unit quaternion (z-y-x Euler angles).
+        theta = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        values: tuple[float, ...] = (pose.position.x, pose.position.y, theta)
+        variances: tuple[float, ...] = (nan, nan, nan) if cov is None else (cov[0], cov[7], cov[35])
+    else:
+        if msgtype == "geometry_msgs/msg/TwistStamped":
+            twist, cov = message.twist, None
+        else:
+            twist, cov = message.twist.twist, message.twist.covariance
+        values = (twist.linear.x, twist.angular.z)
+        variances = (nan, nan) if cov is None else (cov[0], cov[35])
+    return stamp, when, values, tuple(float(v) for v in variances)
