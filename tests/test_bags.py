@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from typer.testing import CliRunner
 
 from neurotrack import COLUMNS, load_scenario, simulate, write_run
 from neurotrack.cli import app
+from neurotrack.errors import InputError
 from neurotrack.io import bags
 
 runner = CliRunner()
@@ -347,3 +348,122 @@ def test_the_documentation_lists_every_topic():
     rows = {line.split("|")[1].strip(" `"): line.split("|")[2].strip(" `")
             for line in text.splitlines() if line.startswith("| `/")}  # fmt: skip
     assert rows == {t.name: t.msgtype for t in bags.TOPICS}
+
+
+# ------------------------------------------------------- reading a bag back (item 3's side)
+
+
+def test_read_series_gives_the_runs_readings_and_states(run, exported):
+    _, result = run
+    d = result.data
+    steps = np.rint(d[:, C["t"]] * 1e9).astype(np.int64)
+    lag = round(result.scenario.sensors.pose_latency * result.scenario.sim.dt * 1e9)
+    for bag in exported.values():
+        got = bags.read_series(
+            bag,
+            {"/sensors/pose": "pose", "/sensors/twist": "twist", "/odometry/filtered": "twist",
+             "/ground_truth/odom": "pose"},
+        )  # fmt: skip
+        pose = got["/sensors/pose"]
+        arrived = np.flatnonzero(np.isfinite(d[:, C["z_x"]]))
+        assert pose.msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped"
+        assert np.array_equal(pose.log_ns, steps[arrived])
+        assert np.array_equal(pose.stamp_ns, steps[arrived] - lag)
+        assert np.array_equal(pose.values[:, :2], d[arrived][:, [C["z_x"], C["z_y"]]])
+        wrapped = np.remainder(pose.values[:, 2] - d[arrived, C["z_theta"]] + np.pi, 2 * np.pi)
+        assert np.allclose(wrapped, np.pi, rtol=0, atol=1e-12)
+        sensors = result.scenario.sensors
+        assert np.all(
+            pose.variances == [sensors.pose_std**2, sensors.pose_std**2, sensors.heading_std**2]
+        )
+        twist = got["/sensors/twist"]
+        arrived = np.flatnonzero(np.isfinite(d[:, C["z_v"]]))
+        assert np.array_equal(twist.values, d[arrived][:, [C["z_v"], C["z_omega"]]])
+        estimate = got["/odometry/filtered"]
+        assert np.array_equal(estimate.stamp_ns, steps)
+        assert np.array_equal(estimate.values, d[:, [C["v_hat"], C["omega_hat"]]])
+        assert np.array_equal(estimate.variances, d[:, [C["P_vv"], C["P_ww"]]])
+        truth = got["/ground_truth/odom"]
+        assert np.array_equal(truth.values[:, :2], d[:, [C["x"], C["y"]]])
+
+
+def test_a_stamped_type_without_covariance_reads_nan_variances(tmp_path):
+    t = STORE.types
+    path = tmp_path / "b"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection("/p", "geometry_msgs/msg/PoseStamped", typestore=STORE)
+        # A quarter turn about z seen as a general quaternion: yaw π/2.
+        q = t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sqrt(0.5), w=math.sqrt(0.5))
+        pose = t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=1.0, y=2.0, z=0.0), orientation=q
+        )
+        header = t["std_msgs/msg/Header"](
+            stamp=t["builtin_interfaces/msg/Time"](sec=3, nanosec=5), frame_id="odom"
+        )
+        message = t["geometry_msgs/msg/PoseStamped"](header=header, pose=pose)
+        writer.write(conn, 7, STORE.serialize_cdr(message, conn.msgtype))
+        # Yaw ψ = 0.7 then a roll φ = 0.3 (q = q_z(ψ) q_x(φ)): the yaw read is still ψ.
+        cz, sz, cx, sx = math.cos(0.35), math.sin(0.35), math.cos(0.15), math.sin(0.15)
+        pose.orientation = t["geometry_msgs/msg/Quaternion"](
+            x=cz * sx, y=sz * sx, z=sz * cx, w=cz * cx
+        )
+        writer.write(conn, 8, STORE.serialize_cdr(message, conn.msgtype))
+    got = bags.read_series(path, {"/p": "pose"})["/p"]
+    assert got.stamp_ns.tolist() == [3_000_000_005] * 2 and got.log_ns.tolist() == [7, 8]
+    expected = [[1.0, 2.0, math.pi / 2], [1.0, 2.0, 0.7]]
+    assert np.allclose(got.values, expected, rtol=0, atol=1e-15)
+    assert np.isnan(got.variances).all()
+
+
+def _empty_bag(path: Path, with_topic: bool) -> Path:
+    """A bag without messages, or (``with_topic``) with /sensors/pose empty and one message
+    on another topic."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        if with_topic:
+            writer.add_connection("/sensors/pose", "nav_msgs/msg/Odometry", typestore=STORE)
+            other = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=STORE)
+            text = STORE.types["std_msgs/msg/String"](data="hello")
+            writer.write(other, 1, STORE.serialize_cdr(text, other.msgtype))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("case", "topics", "words"),
+    [
+        ("missing topic", {"/odom": "twist"}, "no topic /odom; the bag has /cmd_vel, "),
+        ("wrong type", {"/cmd_vel": "twist"}, "is geometry_msgs/msg/Twist; a twist topic must"),
+        ("wrong type", {"/reference/path": "pose"}, "is nav_msgs/msg/Path; a pose topic must"),
+        ("unknown role", {"/tf": "tf"}, "unknown role 'tf'"),
+        ("empty bag", {"/sensors/pose": "pose"}, "the bag holds no messages"),
+        ("empty topic", {"/sensors/pose": "pose"}, "topic /sensors/pose holds no messages"),
+        ("truncated", {"/sensors/pose": "pose"}, "not a readable ROS 2 bag"),
+        ("zero bytes", {"/sensors/pose": "pose"}, "not a readable ROS 2 bag"),
+        ("not a bag", {"/sensors/pose": "pose"}, "not a readable ROS 2 bag"),
+        ("absent", {"/sensors/pose": "pose"}, "no such bag"),
+        ("damaged message", {"/p": "pose"}, "topic /p: message 1 cannot be decoded as"),
+    ],
+)
+def test_a_bad_bag_is_one_input_error(exported, tmp_path, case, topics, words):
+    bag = exported["mcap"]
+    if case == "empty bag":
+        bag = _empty_bag(tmp_path / "empty", with_topic=False)
+    elif case == "empty topic":
+        bag = _empty_bag(tmp_path / "empty", with_topic=True)
+    elif case in ("truncated", "zero bytes"):
+        raw = bag.read_bytes()
+        bag = tmp_path / "cut.mcap"
+        bag.write_bytes(raw[: len(raw) // 2] if case == "truncated" else b"")
+    elif case == "not a bag":
+        bag = tmp_path / "notes.mcap"
+        bag.write_text("not a bag", encoding="utf-8")
+    elif case == "absent":
+        bag = tmp_path / "nowhere.mcap"
+    elif case == "damaged message":
+        bag = tmp_path / "damaged"
+        with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            conn = writer.add_connection("/p", "geometry_msgs/msg/PoseStamped", typestore=STORE)
+            writer.write(conn, 1, b"\x00\x01\x00\x00\xff")  # a CDR header, then 1 byte
+    with pytest.raises(InputError) as info:
+        bags.read_series(bag, topics)
+    message = str(info.value)
+    assert words in message and "\n" not in message
