@@ -296,6 +296,16 @@ def test_an_existing_out_is_kept_without_force(run, tmp_path):
     assert outcome.exit_code == 0, outcome.output
     types, _ = read_bag(out)
     assert set(types) == {t.name for t in bags.TOPICS}
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("mine", encoding="utf-8")
+    _refused([run_dir, "--out", folder, "--format", "rosbag2"])
+    assert (folder / "notes.txt").is_file()
+    args = ["export", str(run_dir), "--out", str(folder), "--format", "rosbag2", "--force"]
+    outcome = runner.invoke(app, args)
+    assert outcome.exit_code == 0, outcome.output
+    assert sorted(p.name for p in folder.iterdir()) == ["metadata.yaml", "mine.mcap"]
+    assert set(read_bag(folder)[0]) == {t.name for t in bags.TOPICS}
 
 
 @pytest.mark.parametrize(

@@ -373,7 +373,7 @@ def export(
         typer.Option(
             "--out", help="The bag: a file ending in .mcap, or with --format rosbag2 a directory."
         ),
-    ] = Path("run.mcap"),
+    ],
     fmt: Annotated[
         BagFormat,
         typer.Option(
