@@ -172,7 +172,7 @@ def require_rosbags() -> None:
         import rosbags.typesys  # noqa: F401
     except ImportError:
         raise InputError(
-            f"exporting a ROS 2 bag needs the rosbags package; install it with {INSTALL}"
+            f"reading or writing a ROS 2 bag needs the rosbags package; install it with {INSTALL}"
         ) from None
 
 
