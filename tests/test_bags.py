@@ -325,6 +325,14 @@ def test_an_mcap_out_that_cannot_be_one_is_refused(run, tmp_path, make, name, fm
     assert out.is_dir() == (make == "dir")
 
 
+def test_the_run_directory_is_never_replaced(run, tmp_path):
+    run_dir, _ = run
+    for out in (run_dir, run_dir.parent):
+        message = _refused([run_dir, "--out", out, "--format", "rosbag2", "--force"])
+        assert "is the run directory" in message
+    assert (run_dir / "timeseries.csv").is_file()
+
+
 def test_missing_rosbags_names_the_install_command(run, tmp_path, monkeypatch):
     run_dir, _ = run
     for name in ("rosbags", "rosbags.rosbag2", "rosbags.typesys"):

@@ -393,7 +393,7 @@ def export(
 
     with _exit_codes():
         require_rosbags()
-        check_out(out, fmt.value, force)
+        check_out(out, fmt.value, force, keep=run_dir)
     result = _load_run(run_dir)
     with _interrupts(out), _exit_codes(out):
         counts = write_bag(result, out, fmt.value, force=force, start_ns=start_ns)

@@ -189,12 +189,15 @@ def stamps(t: np.ndarray, start_ns: int = 0) -> np.ndarray:
     return np.int64(start_ns) + np.rint(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
 
 
-def check_out(out: str | os.PathLike, fmt: str, force: bool = False) -> Path:
+def check_out(
+    out: str | os.PathLike, fmt: str, force: bool = False, keep: str | os.PathLike | None = None
+) -> Path:
     """Check ``--out`` for a bag of format ``fmt`` before any work.
 
     Allowed: a new path; with ``force``, an existing one (a directory is replaced only by
-    a ``rosbag2`` directory).  An ``mcap`` file must end in ``.mcap`` (readers choose the
-    storage by the suffix).
+    a ``rosbag2`` directory), but never ``keep`` (the run directory read) or a directory
+    holding it.  An ``mcap`` file must end in ``.mcap`` (readers choose the storage by the
+    suffix).
 
     Raises
     ------
@@ -212,6 +215,13 @@ def check_out(out: str | os.PathLike, fmt: str, force: bool = False) -> Path:
             "for a bag directory)"
         )
     exists = path.exists() or path.is_symlink()
+    if keep is not None and exists:
+        kept, target = Path(keep).resolve(), path.resolve()
+        if kept == target or target in kept.parents:
+            raise OutputError(
+                f"--out {path}: is the run directory {keep} or holds it, which the bag would "
+                "replace; give a new path"
+            )
     if exists and not force:
         raise OutputError(f"--out {path}: exists; choose a new path, or add --force to replace it")
     if exists and fmt == "mcap" and path.is_dir() and not path.is_symlink():
