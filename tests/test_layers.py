@@ -52,6 +52,7 @@ LAYERS: dict[str, int] = {
     "neurotrack.result": 4,
     # L5: several runs compared, Monte Carlo and sweeps.
     "neurotrack.compare": 5,
+    "neurotrack.replay": 5,
     "neurotrack.experiments.*": 5,
     # L6: figures and animation.
     "neurotrack.plots.*": 6,

@@ -401,6 +401,90 @@ def export(
     typer.echo(f"{total} messages on {len(counts)} topics written to {out}", err=True)
 
 
+class Initial(StrEnum):
+    """Where `neurotrack replay` starts the filters."""
+
+    scenario = "scenario"
+    seed = "seed"
+
+
+@app.command()
+def replay(
+    bag: Annotated[Path, typer.Argument(help="A ROS 2 bag: an .mcap file or a bag directory.")],
+    scenario: Annotated[
+        str,
+        typer.Option(
+            "--scenario",
+            help="Preset or .toml: the robot, estimator, controller, reference and duration.",
+        ),
+    ],
+    twist_topic: Annotated[
+        str, typer.Option("--twist-topic", help="The twist readings (Odometry or Twist*).")
+    ] = "/sensors/twist",
+    pose_topic: Annotated[
+        str, typer.Option("--pose-topic", help="The pose readings (Odometry or Pose*).")
+    ] = "/sensors/pose",
+    truth_topic: Annotated[
+        str,
+        typer.Option("--truth-topic", help="The robot's ground truth (an Odometry topic)."),
+    ] = "/ground_truth/odom",
+    start_ns: Annotated[
+        int, typer.Option("--start-ns", min=0, help="ROS time of the record's t = 0, ns.")
+    ] = 0,
+    initial: Annotated[
+        Initial,
+        typer.Option(
+            "--initial",
+            help="The filters' initial estimate: scenario (estimator.initial_pose, or the "
+            "true initial state) or seed (a simulated run's: drawn from sim.seed, for a bag "
+            "made by `neurotrack export`).",
+        ),
+    ] = Initial.scenario,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Output run directory (default: out/<scenario name>-replay)."),
+    ] = None,
+    sets: Sets = None,
+    no_plots: NoPlots = False,
+    quiet: Quiet = False,
+    force: Force = False,
+) -> None:
+    """Score a recorded run: the scenario's estimator and controller over a bag's readings,
+    written as a run directory (metrics, timeseries, figures) that plot and animate read."""
+    loaded = _load(scenario, sets or [], None)
+    out_dir = out if out is not None else Path("out") / f"{loaded.name}-replay"
+    from neurotrack.io.bags import read_series, require_rosbags
+    from neurotrack.io.runs import write_run
+    from neurotrack.replay import Series, drawn_initial_estimate
+    from neurotrack.replay import replay as run_replay
+
+    with _exit_codes():
+        require_rosbags()
+        claim(out_dir, "run", force)
+        readings = read_series(bag, {twist_topic: "twist", pose_topic: "pose"})
+        truth_pose = read_series(bag, {truth_topic: "pose"})[truth_topic]
+        truth_twist = read_series(bag, {truth_topic: "twist"})[truth_topic]
+
+        def series(s) -> Series:
+            return Series.from_ns(s.log_ns, s.values, start_ns)
+
+        start = drawn_initial_estimate(loaded) if initial is Initial.seed else (None, None)
+        result = run_replay(
+            loaded,
+            series(readings[twist_topic]),
+            series(readings[pose_topic]),
+            series(truth_pose),
+            series(truth_twist),
+            pose0=start[0],
+            twist0=start[1],
+        )
+    with _interrupts(out_dir), _exit_codes(out_dir):
+        write_run(result, out_dir, figures=not no_plots, force=force)
+    if not quiet:
+        Console().print(_metrics_table(f"{loaded.name}: replay of {bag}", result.metrics()))
+        typer.echo(f"results written to {out_dir}", err=True)
+
+
 @app.command()
 def show(
     preset: Annotated[str, typer.Argument(help="A preset name (see `neurotrack list`).")],

@@ -534,6 +534,16 @@ class Tracker:
         return self._twist_cov.copy() if self._use_kf else np.zeros((2, 2))
 
     @property
+    def inputs(self):
+        """The kernel records the tracker runs (:class:`neurotrack.loop.LoopInputs`)."""
+        return self._inputs
+
+    @property
+    def neuron(self) -> float:
+        """The bioinspired law's neuron state v_s (51), m/s; 0 for the other laws."""
+        return float(self._neuron[0])
+
+    @property
     def step(self) -> int:
         """The loop step k_f the filters are at."""
         return self._step

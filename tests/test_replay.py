@@ -1,0 +1,143 @@
+"""Replay: a recorded run's readings through the Tracker give the simulated run's record;
+a bag exported from a run replays to it; bad bags and bad series are refused."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from neurotrack import load_scenario, simulate
+from neurotrack.cli import app
+from neurotrack.errors import InputError
+from neurotrack.layout import COLUMNS
+from neurotrack.outputs import kind_of
+from neurotrack.replay import Series, drawn_initial_estimate, replay
+
+runner = CliRunner()
+COL = {name: i for i, name in enumerate(COLUMNS)}
+
+
+def _series(data: np.ndarray, names: list[str]) -> Series:
+    values = data[:, [COL[n] for n in names]]
+    arrived = ~np.isnan(values[:, 0])
+    return Series(data[arrived, COL["t"]], values[arrived])
+
+
+def _replay_log(scenario, data):
+    pose0, twist0 = drawn_initial_estimate(scenario)
+    return replay(
+        scenario,
+        _series(data, ["z_v", "z_omega"]),
+        _series(data, ["z_x", "z_y", "z_theta"]),
+        _series(data, ["x", "y", "theta"]),
+        _series(data, ["v", "omega"]),
+        pose0=pose0,
+        twist0=twist0,
+    )
+
+
+@pytest.mark.parametrize("preset", ["report", "faults", "figure8", "sharp_turn"])
+def test_the_readings_of_a_simulated_run_replay_to_its_record(preset):
+    """Oracle: the simulated loop's own log, every column, bit for bit (no actuator)."""
+    scenario = load_scenario(preset, {"sim.duration": 2.0})
+    run = simulate(scenario)
+    replayed = _replay_log(scenario, run.data)
+    np.testing.assert_array_equal(replayed.data, run.data)
+    assert replayed.metrics() == run.metrics()
+
+
+def test_series_that_go_back_in_time_or_lack_a_start_are_refused():
+    scenario = load_scenario("report", {"sim.duration": 0.5})
+    truth = Series(np.array([0.0, 0.1]), np.zeros((2, 3)))
+    twist = Series(np.array([0.0, 0.1]), np.zeros((2, 2)))
+    back = Series(np.array([0.2, 0.1]), np.zeros((2, 2)))
+    with pytest.raises(InputError, match="twist readings: the times must be finite"):
+        replay(scenario, back, None, truth, twist)
+    late = Series(np.array([0.1]), np.zeros((1, 3)))
+    with pytest.raises(InputError, match="ground truth must have a message at or before"):
+        replay(scenario, None, None, late, twist)
+    with pytest.raises(InputError, match=r"pose readings: expected 2 readings of 3 values"):
+        replay(scenario, None, Series(np.array([0.0, 0.1]), np.zeros((2, 2))), truth, twist)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A 2 s run of the report, its directory and its bag."""
+    root = tmp_path_factory.mktemp("replay")
+    run_dir, bag = root / "run", root / "run.mcap"
+    args = ["run", "report", "--set", "sim.duration=2.0", "--quiet", "--no-plots"]
+    assert runner.invoke(app, [*args, "--out", str(run_dir)]).exit_code == 0
+    made = runner.invoke(app, ["export", str(run_dir), "--out", str(bag)])
+    assert made.exit_code == 0, made.output
+    return root, run_dir, bag
+
+
+def test_an_exported_bag_replays_to_the_run(exported):
+    root, run_dir, bag = exported
+    out = root / "replayed"
+    args = ["replay", str(bag), "--scenario", str(run_dir / "scenario.toml"), "--initial", "seed"]
+    result = runner.invoke(app, [*args, "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert kind_of(out) == "run"
+    original = np.loadtxt(run_dir / "timeseries.csv", delimiter=",", skiprows=1)
+    again = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    # The bag holds θ as a quaternion: its yaw comes back to within rounding, wrapped.
+    estimate = [COL[n] for n in ("x_hat", "y_hat", "v_hat", "omega_hat", "v_cmd", "omega_cmd")]
+    np.testing.assert_allclose(again[:, estimate], original[:, estimate], rtol=0, atol=1e-12)
+    wrapped = np.angle(np.exp(1j * (again[:, COL["theta_hat"]] - original[:, COL["theta_hat"]])))
+    assert np.max(np.abs(wrapped)) < 1e-12
+    a = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    b = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    for name, value in a.items():
+        if value is None:
+            assert b[name] is None, name
+        else:
+            assert b[name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
+    assert runner.invoke(app, ["plot", str(out)]).exit_code == 0
+
+
+def _bad_replay(bag, root, *extra):
+    out = root / "bad-out"
+    args = ["replay", str(bag), "--scenario", "report", "--set", "sim.duration=2.0"]
+    result = runner.invoke(app, [*args, *extra, "--out", str(out), "--quiet"])
+    return result, out
+
+
+@pytest.mark.parametrize(
+    ("extra", "piece"),
+    [
+        (["--pose-topic", "/nope"], "/nope"),
+        (["--pose-topic", "/cmd_vel"], "/cmd_vel"),
+        (["--truth-topic", "/joint_states"], "/joint_states"),
+    ],
+)
+def test_a_missing_or_wrong_topic_exits_2_and_writes_nothing(exported, extra, piece):
+    root, _, bag = exported
+    result, out = _bad_replay(bag, root, *extra)
+    assert result.exit_code == 2, result.output
+    assert piece in result.output and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "not a bag", "missing"])
+def test_a_damaged_bag_exits_2_and_writes_nothing(exported, tmp_path, damage):
+    _, _, bag = exported
+    broken = tmp_path / "broken.mcap"
+    data = bag.read_bytes()
+    if damage == "truncated":
+        broken.write_bytes(data[: len(data) // 2])
+    elif damage == "empty":
+        broken.write_bytes(b"")
+    elif damage == "not a bag":
+        broken.write_bytes(b"name = 'x'\n" * 100)
+    result, out = _bad_replay(broken, tmp_path)
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not out.exists()
+    assert sorted(os.listdir(tmp_path)) == ([] if damage == "missing" else ["broken.mcap"])
