@@ -15,7 +15,9 @@ from neurotrack.cli import app
 from neurotrack.errors import InputError
 from neurotrack.layout import COLUMNS
 from neurotrack.outputs import kind_of
+from neurotrack.reference import reference_from_config, reference_state, sample_reference
 from neurotrack.replay import Series, drawn_initial_estimate, replay
+from neurotrack.scenario import ScenarioError, scenario_to_toml
 
 runner = CliRunner()
 COL = {name: i for i, name in enumerate(COLUMNS)}
@@ -141,3 +143,80 @@ def test_a_damaged_bag_exits_2_and_writes_nothing(exported, tmp_path, damage):
     assert len(result.output.strip().splitlines()) == 1
     assert not out.exists()
     assert sorted(os.listdir(tmp_path)) == ([] if damage == "missing" else ["broken.mcap"])
+
+
+# --- a recorded reference ------------------------------------------------------------------
+
+
+def test_timed_waypoints_pass_each_point_at_its_time_and_match_the_untimed_spline():
+    points = [[0.0, 0.0], [2.0, 1.0], [4.0, 0.0], [6.0, -1.0]]
+    chords = np.diff(np.array(points), axis=0)
+    times = np.concatenate([[0.0], np.cumsum(np.hypot(chords[:, 0], chords[:, 1])) / 0.5])
+    timed = {"reference.kind": "waypoints", "reference.points": points}
+    untimed_ref = reference_from_config(load_scenario("report", timed).reference)
+    both = {**timed, "reference.times": times.tolist()}
+    timed_ref = reference_from_config(load_scenario("report", both).reference)
+    grid = np.linspace(0.0, times[-1] + 2.0, 57)
+    np.testing.assert_allclose(
+        sample_reference(timed_ref, grid), sample_reference(untimed_ref, grid), atol=1e-12
+    )
+    # Other times: each point is reached at its own time.
+    other = [0.0, 1.0, 5.0, 6.5]
+    ref = reference_from_config(
+        load_scenario("report", {**timed, "reference.times": other}).reference
+    )
+    for t, p in zip(other, points, strict=True):
+        np.testing.assert_allclose(reference_state(ref, t)[:2], p, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("times", "piece"),
+    [
+        ([0.0, 1.0, 1.0, 2.0], "at least 1e-06 s after"),
+        ([0.5, 1.0, 2.0, 3.0], "start at 0"),
+        ([0.0, 1.0, 2.0], "3 entries for 4 points"),
+    ],
+)
+def test_bad_waypoint_times_are_named(times, piece):
+    points = [[0.0, 0.0], [2.0, 1.0], [4.0, 0.0], [6.0, -1.0]]
+    overrides = {
+        "reference.kind": "waypoints",
+        "reference.points": points,
+        "reference.times": times,
+    }
+    with pytest.raises(ScenarioError, match=piece):
+        load_scenario("report", overrides)
+
+
+def test_a_recorded_reference_topic_becomes_the_runs_reference(exported):
+    root, run_dir, bag = exported
+    out = root / "with-reference"
+    args = ["replay", str(bag), "--scenario", str(run_dir / "scenario.toml"), "--initial", "seed"]
+    args += ["--reference", "/reference/pose", "--out", str(out), "--quiet", "--no-plots"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    original = np.loadtxt(run_dir / "timeseries.csv", delimiter=",", skiprows=1)
+    again = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    # The recorded reference passes through the run's reference at every step.
+    xy = [COL["x_ref"], COL["y_ref"]]
+    np.testing.assert_allclose(again[:, xy], original[:, xy], rtol=0, atol=1e-9)
+    a = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    b = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    assert b["position_rmse"] == pytest.approx(a["position_rmse"], rel=1e-9)
+
+
+def test_a_reference_file_replaces_the_scenarios_reference(exported, tmp_path):
+    root, run_dir, bag = exported
+    line = tmp_path / "line.toml"
+    line.write_text(scenario_to_toml(load_scenario("line")), encoding="utf-8")
+    out = tmp_path / "line-replay"
+    args = ["replay", str(bag), "--scenario", str(run_dir / "scenario.toml")]
+    args += ["--reference", str(line), "--out", str(out), "--quiet", "--no-plots"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    again = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    expected = sample_reference(
+        reference_from_config(load_scenario("line").reference), again[:, COL["t"]]
+    )
+    ref = [COL[n] for n in ("x_ref", "y_ref", "theta_ref", "v_ref", "omega_ref")]
+    np.testing.assert_array_equal(again[:, ref], expected[:, :5])

@@ -428,6 +428,16 @@ def replay(
         str,
         typer.Option("--truth-topic", help="The robot's ground truth (an Odometry topic)."),
     ] = "/ground_truth/odom",
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            metavar="PATH_OR_TOPIC",
+            help="The reference the robot followed: a scenario .toml whose [reference] is "
+            "used, or a pose topic of the bag (e.g. /reference/pose) whose poses over time "
+            "become a timed waypoints reference. Default: the scenario's.",
+        ),
+    ] = None,
     start_ns: Annotated[
         int, typer.Option("--start-ns", min=0, help="ROS time of the record's t = 0, ns.")
     ] = 0,
@@ -455,12 +465,24 @@ def replay(
     out_dir = out if out is not None else Path("out") / f"{loaded.name}-replay"
     from neurotrack.io.bags import read_series, require_rosbags
     from neurotrack.io.runs import write_run
-    from neurotrack.replay import Series, drawn_initial_estimate
+    from neurotrack.replay import (
+        Series,
+        drawn_initial_estimate,
+        with_recorded_reference,
+        with_reference,
+    )
     from neurotrack.replay import replay as run_replay
 
     with _exit_codes():
         require_rosbags()
         claim(out_dir, "run", force)
+        if reference is not None and reference.endswith(".toml"):
+            loaded = with_reference(loaded, load_scenario(reference).reference)
+        elif reference is not None:
+            poses = read_series(bag, {reference: "pose"})[reference]
+            loaded = with_recorded_reference(
+                loaded, Series.from_ns(poses.stamp_ns, poses.values, start_ns)
+            )
         readings = read_series(bag, {twist_topic: "twist", pose_topic: "pose"})
         truth_pose = read_series(bag, {truth_topic: "pose"})[truth_topic]
         truth_twist = read_series(bag, {truth_topic: "twist"})[truth_topic]

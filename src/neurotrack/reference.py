@@ -279,13 +279,19 @@ def _pad(values) -> tuple:
     return tuple(float(v) for v in values) + (0.0,) * (8 - len(values))
 
 
-def _waypoint_spline(points, speed: float) -> Reference:
+def _waypoint_spline(points, speed: float, times=None) -> Reference:
     pts = np.asarray(points, dtype=float)
     chords = np.diff(pts, axis=0)
     lengths = np.hypot(chords[:, 0], chords[:, 1])
-    knots = np.concatenate([[0.0], np.cumsum(lengths) / speed])
-    start_vel = speed * chords[0] / lengths[0]
-    end_vel = speed * chords[-1] / lengths[-1]
+    if times is None:
+        knots = np.concatenate([[0.0], np.cumsum(lengths) / speed])
+        start_vel = speed * chords[0] / lengths[0]
+        end_vel = speed * chords[-1] / lengths[-1]
+    else:
+        # A recorded reference: each point at its time, the ends at their chords' speeds.
+        knots = np.asarray(times, dtype=float)
+        start_vel = chords[0] / (knots[1] - knots[0])
+        end_vel = chords[-1] / (knots[-1] - knots[-2])
     spline = CubicSpline(knots, pts, bc_type=((1, start_vel), (1, end_vel)))
     final_heading = math.atan2(end_vel[1], end_vel[0])
     return Reference(WAYPOINTS, *_pad([final_heading]), knots, np.ascontiguousarray(spline.c))
@@ -330,7 +336,7 @@ def reference_from_config(cfg) -> Reference:
             cfg.turn_radius,
         ]
     elif kind == "waypoints":
-        return _waypoint_spline(cfg.points, cfg.speed)
+        return _waypoint_spline(cfg.points, cfg.speed, cfg.times)
     else:
         REFERENCE.code(kind)  # raises, naming the allowed kinds
     return Reference(REFERENCE.code(kind), *_pad(p), _EMPTY_KNOTS, _EMPTY_COEF)

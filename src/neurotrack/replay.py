@@ -37,7 +37,7 @@ from neurotrack.loop import initial_estimate, pose_nees
 from neurotrack.lowering import kernel_inputs
 from neurotrack.reference import reference_state
 from neurotrack.result import Result
-from neurotrack.scenario import Scenario
+from neurotrack.scenario import Scenario, validate_scenario
 from neurotrack.tracker import Tracker
 
 NS = 1e-9
@@ -64,6 +64,39 @@ class Series:
         """From nanosecond log times with ``start_ns`` as t = 0."""
         t = (np.asarray(log_ns, dtype=np.int64) - int(start_ns)) * NS
         return cls(t, np.asarray(values, dtype=float))
+
+
+def with_reference(scenario: Scenario, reference) -> Scenario:
+    """The scenario with another ``[reference]`` section (a validated reference model)."""
+    data = scenario.model_dump()
+    data["reference"] = reference.model_dump()
+    return validate_scenario(data, "the reference")
+
+
+def with_recorded_reference(scenario: Scenario, poses: Series) -> Scenario:
+    """The scenario with its reference replaced by a recorded one: a ``waypoints``
+    reference through the positions of ``poses`` (values (x, y, θ), m, m, rad; θ unused)
+    at their times, counted from the first.
+
+    A point equal to the one before it (the reference standing still) is dropped, since a
+    spline through the points needs distinct consecutive points: the reference then
+    reaches the next point later.
+
+    Raises
+    ------
+    neurotrack.scenario.ScenarioError
+        Fewer than two distinct points, or times that do not increase.
+    """
+    t = np.asarray(poses.t, dtype=float)
+    xy = np.asarray(poses.values, dtype=float)[:, :2]
+    keep = np.concatenate([[True], np.any(np.diff(xy, axis=0) != 0.0, axis=1)])
+    data = scenario.model_dump()
+    data["reference"] = {
+        "kind": "waypoints",
+        "points": xy[keep].tolist(),
+        "times": (t[keep] - t[0]).tolist(),
+    }
+    return validate_scenario(data, "the recorded reference")
 
 
 def drawn_initial_estimate(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:

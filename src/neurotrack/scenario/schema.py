@@ -372,7 +372,8 @@ class SharpTurnReference(BaseModel):
 
 
 class WaypointsReference(BaseModel):
-    """Cubic spline through the points, reaching each at (chord length so far) / speed."""
+    """Cubic spline through the points, reaching each at (chord length so far) / speed, or
+    at its given time."""
 
     model_config = _CONFIG
 
@@ -383,6 +384,36 @@ class WaypointsReference(BaseModel):
         description="waypoints [[x, y], ...], m; at least 2, consecutive points distinct",
     )
     speed: float = Field(0.5, ge=_MIN, le=_MAX, description="path speed v_d, m/s")
+    times: list[float] | None = Field(
+        None,
+        description="the time each point is reached, s, from 0, increasing by at least 1e-6 "
+        "s, one per point (a recorded reference: `neurotrack replay --reference`); None: "
+        "chord length so far / speed",
+    )
+
+    @field_validator("times")
+    @classmethod
+    def _times_increase(cls, times: list[float] | None) -> list[float] | None:
+        if times is None:
+            return times
+        if any(not math.isfinite(t) for t in times) or times[0] != 0.0:
+            raise ValueError(f"times must be finite and start at 0 (got {_fmt(times[:3])} …)")
+        for i, (a, b) in enumerate(itertools.pairwise(times)):
+            if not b - a >= POSITIVE_MIN or b > DURATION_MAX:
+                raise ValueError(
+                    f"times {i} and {i + 1} are {a!r} and {b!r}; each must be at least "
+                    f"{POSITIVE_MIN:g} s after the one before, and at most {DURATION_MAX:g} s"
+                )
+        return times
+
+    @model_validator(mode="after")
+    def _one_time_per_point(self) -> WaypointsReference:
+        if self.times is not None and len(self.times) != len(self.points):
+            raise ValueError(
+                f"times has {len(self.times)} entries for {len(self.points)} points; give one "
+                "per point"
+            )
+        return self
 
     @field_validator("points")
     @classmethod
