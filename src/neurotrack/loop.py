@@ -407,6 +407,64 @@ def _judge(filtering, z, reference, error, command, gains):
 
 
 @njit(cache=True, inline="always")
+def compiled_law(ref, t, k, period_s, reference, seam, error, v_s, gains, mode, schedule, pp):
+    """The compiled controller at an update step: regulated pure pursuit, or a law of
+    :func:`_law`; the one dispatch the loop and :class:`neurotrack.tracker.Tracker` use.
+
+    Parameters
+    ----------
+    ref : Reference
+    t : float
+        t_k, s.
+    k : int
+        The step (pure pursuit starts its filter at k = 0).
+    period_s : float
+        The control period, s.
+    reference, seam, error, v_s, gains, mode
+        As for :func:`_law`.
+    schedule : tuple
+        (v_axis, w_axis, gain, v_floor) of the LQR gain schedule.
+    pp : tuple of 3 float
+        Pure pursuit's state (projection time, filtered v, filtered ω).
+
+    Returns
+    -------
+    tuple
+        (command (v_r, ω_r, v̇_r, ω̇_r), the seam as used, pure pursuit's state after).
+    """
+    pp_tau, pp_vf, pp_wf = pp
+    if gains.kind == PURE_PURSUIT:
+        v_r, w_r, vr_dot, wr_dot, pp_tau, pp_vf, pp_wf = pursuit_command(
+            ref,
+            t,
+            period_s,
+            seam[0],
+            seam[1],
+            seam[2],
+            seam[3],
+            seam[4],
+            pp_tau,
+            pp_vf,
+            pp_wf,
+            k == 0,
+            gains.pp_lookahead_time,
+            gains.pp_lookahead_min,
+            gains.pp_lookahead_max,
+            gains.pp_min_radius,
+            gains.pp_regulated_min_speed,
+            gains.pp_speed_gain,
+            gains.pp_filter_time,
+            gains.v_min,
+            gains.v_max,
+            gains.omega_max,
+        )
+        return (v_r, w_r, vr_dot, wr_dot), seam, pp_tau, pp_vf, pp_wf
+    v_axis, w_axis, gain, v_floor = schedule
+    cmd, seam = _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor)
+    return cmd, seam, pp_tau, pp_vf, pp_wf
+
+
+@njit(cache=True, inline="always")
 def _log_row(log, k, t, z, reference, judged, command, seam, readings, variances, health, drive):
     """Write row k of the log by the ``neurotrack.layout`` column indices.
 
@@ -844,35 +902,20 @@ def run_stretch(inputs, draws, log, state, k0, resume):
         if update:
             if external:
                 cmd = (command_in[0], command_in[1], command_in[2], command_in[3])
-            elif gains.kind == PURE_PURSUIT:
-                v_r, w_r, vr_dot, wr_dot, pp_tau, pp_vf, pp_wf = pursuit_command(
+            else:
+                cmd, seam, pp_tau, pp_vf, pp_wf = compiled_law(
                     ref,
                     t,
+                    k,
                     period * dt,
-                    seam[0],
-                    seam[1],
-                    seam[2],
-                    seam[3],
-                    seam[4],
-                    pp_tau,
-                    pp_vf,
-                    pp_wf,
-                    k == 0,
-                    gains.pp_lookahead_time,
-                    gains.pp_lookahead_min,
-                    gains.pp_lookahead_max,
-                    gains.pp_min_radius,
-                    gains.pp_regulated_min_speed,
-                    gains.pp_speed_gain,
-                    gains.pp_filter_time,
-                    gains.v_min,
-                    gains.v_max,
-                    gains.omega_max,
-                )
-                cmd = (v_r, w_r, vr_dot, wr_dot)
-            else:
-                cmd, seam = _law(
-                    reference, seam, error, z[5], gains, sim.mode, v_axis, w_axis, gain, v_floor
+                    reference,
+                    seam,
+                    error,
+                    z[5],
+                    gains,
+                    sim.mode,
+                    (v_axis, w_axis, gain, v_floor),
+                    (pp_tau, pp_vf, pp_wf),
                 )
             held = (cmd[0], cmd[1], cmd[2], cmd[3], t)
             e_held = error[0]

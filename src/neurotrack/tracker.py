@@ -37,7 +37,6 @@ import numpy as np
 from numba import njit
 
 from neurotrack.control.protocol import Estimate
-from neurotrack.control.pure_pursuit import pursuit_command
 from neurotrack.control.torque import torque_law
 from neurotrack.control.tracking_error import tracking_error, wrap_angle
 from neurotrack.errors import InputError
@@ -45,13 +44,12 @@ from neurotrack.estimation.ekf import ekf_predict
 from neurotrack.estimation.kalman import identity_update, kf_predict, kf_update
 from neurotrack.estimation.pose_model import ANGLE, input_noise_cov
 from neurotrack.estimation.unscented import ukf_predict, ukf_update
-from neurotrack.loop import _held, _law, _next_state
+from neurotrack.loop import _held, _next_state, compiled_law
 from neurotrack.lowering import kernel_inputs
 from neurotrack.model import saturate_torques
 from neurotrack.params import (
     PLANT,
     PLANT_MUJOCO,
-    PURE_PURSUIT,
     UKF,
     VEL_KF,
     is_external,
@@ -203,45 +201,20 @@ def _control(inputs, k, pose_hat, twist_hat, tau, law, hold, neuron, out):
     e_held, pp_tau, pp_vf, pp_wf = law[0], law[1], law[2], law[3]
     error = tracking_error(seam[0], seam[1], seam[2], reference[0], reference[1], reference[2])
     if update:
-        if gains.kind == PURE_PURSUIT:
-            v_r, w_r, vr_dot, wr_dot, pp_tau, pp_vf, pp_wf = pursuit_command(
-                ref,
-                t,
-                period * dt,
-                seam[0],
-                seam[1],
-                seam[2],
-                seam[3],
-                seam[4],
-                pp_tau,
-                pp_vf,
-                pp_wf,
-                k == 0,
-                gains.pp_lookahead_time,
-                gains.pp_lookahead_min,
-                gains.pp_lookahead_max,
-                gains.pp_min_radius,
-                gains.pp_regulated_min_speed,
-                gains.pp_speed_gain,
-                gains.pp_filter_time,
-                gains.v_min,
-                gains.v_max,
-                gains.omega_max,
-            )
-            cmd = (v_r, w_r, vr_dot, wr_dot)
-        else:
-            cmd, seam = _law(
-                reference,
-                seam,
-                error,
-                v_s,
-                gains,
-                sim.mode,
-                schedule.v_axis,
-                schedule.w_axis,
-                schedule.gain,
-                schedule.v_floor,
-            )
+        cmd, seam, pp_tau, pp_vf, pp_wf = compiled_law(
+            ref,
+            t,
+            k,
+            period * dt,
+            reference,
+            seam,
+            error,
+            v_s,
+            gains,
+            sim.mode,
+            (schedule.v_axis, schedule.w_axis, schedule.gain, schedule.v_floor),
+            (pp_tau, pp_vf, pp_wf),
+        )
         hold[0] = cmd[0]
         hold[1] = cmd[1]
         hold[2] = cmd[2]
