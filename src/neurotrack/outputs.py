@@ -21,6 +21,7 @@ import shutil
 from pathlib import Path
 from types import MappingProxyType
 
+from neurotrack.atomic import write_atomic
 from neurotrack.errors import InputError
 
 MANIFEST = "neurotrack.json"
@@ -173,3 +174,43 @@ def remove(path: str | os.PathLike) -> None:
         shutil.rmtree(target)
     else:
         target.unlink(missing_ok=True)
+
+
+def prepare_in_place(
+    out_dir: str | os.PathLike,
+    kind: str,
+    manifest: str,
+    identity: dict,
+    force: bool = False,
+) -> tuple[Path, dict | None]:
+    """Make ``out_dir`` an output of ``kind`` that is written in place and resumed (a
+    tuning study, a tuned benchmark), or find the one there.
+
+    The directory is claimed (:func:`claim`; with ``force`` what is there is removed
+    first); when new, it is marked and ``manifest`` (a path inside it) is written with
+    ``identity``, a JSON-ready mapping that names the request.
+
+    Returns
+    -------
+    out : Path
+    held : dict or None
+        None for a new directory; else the manifest's data (``None`` values for keys it
+        lacks, or all of ``identity``'s keys set to None when it cannot be read), for the
+        caller to compare with ``identity`` and word its own refusal.
+    """
+    out = claim(out_dir, kind, force)
+    path = out / manifest
+    if force and (out.exists() or out.is_symlink()):
+        remove(out)
+    if path.is_file():
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError):
+            data = None
+        if not isinstance(data, dict):
+            data = {}
+        return out, {key: data.get(key) for key in identity}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mark(out, kind)
+    write_atomic(path, json.dumps(identity, indent=2) + "\n")
+    return out, None

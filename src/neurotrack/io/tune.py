@@ -33,7 +33,7 @@ from pathlib import Path
 from neurotrack.atomic import atomic_directory, write_atomic
 from neurotrack.experiments.tune import TuneError, TuneResult, TuneSpec
 from neurotrack.io.benchmark import _json_ready
-from neurotrack.outputs import claim, mark, remove
+from neurotrack.outputs import prepare_in_place
 from neurotrack.plots import tune as tune_plots
 from neurotrack.scenario import scenario_to_toml, with_overrides
 from neurotrack.simulate import simulate
@@ -67,26 +67,14 @@ def prepare_tune_dir(spec: TuneSpec, out_dir: str | os.PathLike, force: bool = F
     TuneError
         Its manifest names another study.
     """
-    out = claim(out_dir, "tune", force)
-    manifest = out / MANIFEST
-    if force and (out.exists() or out.is_symlink()):
-        remove(out)
-    if manifest.is_file():
-        try:
-            held = json.loads(manifest.read_text(encoding="utf-8")).get("study_name")
-        except (ValueError, AttributeError):
-            held = None
-        if held != spec.study_name:
-            raise TuneError(
-                f"--out {out}: holds the study {held!r}, not this request's "
-                f"{spec.study_name!r} (another scenario, ranges, objectives, seeds or "
-                "sampler); use another --out, or --force to start over"
-            )
-        return out
-    out.mkdir(parents=True, exist_ok=True)
-    mark(out, "tune")
-    data = {"kind": "neurotrack tune", "study_name": spec.study_name}
-    write_atomic(manifest, json.dumps(data, indent=2) + "\n")
+    identity = {"kind": "neurotrack tune", "study_name": spec.study_name}
+    out, held = prepare_in_place(out_dir, "tune", MANIFEST, identity, force)
+    if held is not None and held["study_name"] != spec.study_name:
+        raise TuneError(
+            f"--out {out}: holds the study {held['study_name']!r}, not this request's "
+            f"{spec.study_name!r} (another scenario, ranges, objectives, seeds or "
+            "sampler); use another --out, or --force to start over"
+        )
     return out
 
 

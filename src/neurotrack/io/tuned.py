@@ -32,7 +32,7 @@ from neurotrack.atomic import write_atomic
 from neurotrack.experiments.tune import TuneSpec
 from neurotrack.experiments.tuned import TunedController, TuningError
 from neurotrack.io.benchmark import _json_ready
-from neurotrack.outputs import claim, mark, remove
+from neurotrack.outputs import prepare_in_place
 from neurotrack.plots.style import save_figure
 from neurotrack.plots.tune import figure_histories
 
@@ -68,26 +68,17 @@ def prepare_tuned_dir(
     TuningError
         Its manifest names other studies.
     """
-    out = claim(out_dir, "tuned benchmark", force)
-    manifest = out / FOLDER / MANIFEST
     studies = {label: spec.study_name for label, spec in specs.items()}
-    if force and (out.exists() or out.is_symlink()):
-        remove(out)
-    if manifest.is_file():
-        try:
-            held = json.loads(manifest.read_text(encoding="utf-8")).get("studies")
-        except (ValueError, AttributeError):
-            held = None
-        if held != studies:
-            raise TuningError(
-                f"--out {out}: holds a tuned benchmark of another request (suite, "
-                "controllers, ranges, objective, tuning seeds or sampler seed); use "
-                "another --out, or --force to start over"
-            )
-        return out
-    (out / FOLDER).mkdir(parents=True, exist_ok=True)
-    mark(out, "tuned benchmark")
-    write_atomic(manifest, json.dumps({"kind": KIND, "studies": studies}, indent=2) + "\n")
+    identity = {"kind": KIND, "studies": studies}
+    out, held = prepare_in_place(
+        out_dir, "tuned benchmark", f"{FOLDER}/{MANIFEST}", identity, force
+    )
+    if held is not None and held["studies"] != studies:
+        raise TuningError(
+            f"--out {out}: holds a tuned benchmark of another request (suite, "
+            "controllers, ranges, objective, tuning seeds or sampler seed); use "
+            "another --out, or --force to start over"
+        )
     return out
 
 
