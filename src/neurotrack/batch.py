@@ -1,12 +1,14 @@
 """Many robots in one compiled call: Monte Carlo over noise realisations.
 
-Every robot of a batch runs the single-robot loop (:func:`neurotrack.loop.run_loop`)
+Every robot of a batch runs the single-robot loop (:func:`neurotrack.loop.run_stretch`)
 with its own seed: inside a ``prange`` over robots, each robot draws its noise from its own
-generators (:func:`neurotrack.sensors.draw_noise`, the same streams as a single run), runs
-the loop into a private log and keeps only its metrics (:func:`neurotrack.metrics.
-metric_vector`) and, on request, a decimated position error and NEES.  So run i of a batch
-equals ``simulate`` with ``sim.seed = seeds[i]`` bit for bit, whatever N, the thread count
-or the machine, and memory is O(N) plus one log per thread.
+generators (:func:`neurotrack.sensors.draw_noise`, the same streams as a single run) and
+runs the loop with no record: its metrics are accumulated as the loop writes each row
+(:func:`neurotrack.metrics.metrics_add`, the step :func:`neurotrack.metrics.metric_vector`
+takes on a single run's record), and only the rows of a decimated position error and NEES
+are kept, on request.  So run i of a batch equals ``simulate`` with ``sim.seed = seeds[i]``
+bit for bit, whatever N, the thread count or the machine, and memory is O(N) plus the kept
+rows.
 """
 
 from __future__ import annotations
@@ -22,9 +24,9 @@ from numba.typed import List
 
 from neurotrack.errors import InputError
 from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_METRICS
-from neurotrack.loop import LoopInputs, run_loop
+from neurotrack.loop import LoopInputs, initial_state, run_stretch
 from neurotrack.lowering import kernel_inputs
-from neurotrack.metrics import metric_vector
+from neurotrack.metrics import N_ACCUMULATOR, metric_vector, metrics_finish, metrics_start
 from neurotrack.params import CONTROLLER, ENCODERS_GYRO, is_external
 from neurotrack.scenario import SEED_LIMIT, Scenario, with_overrides
 from neurotrack.sensors import draw_noise, noise_generators
@@ -157,30 +159,33 @@ def run_batch(
     n_rows = sim.n_steps + 1
     jitter = twist_sensor.jitter > 0 or pose_sensor.jitter > 0
     on = wheels.kind == ENCODERS_GYRO
+    n_kept = position_error.shape[1]
     for i in prange(metrics.shape[0]):
         # prange indices are unsigned; a typed list is indexed with a signed integer.
         draws = draw_noise(generators[np.int64(i)], n_rows, jitter, on)
-        log = np.empty((n_rows, N_COLUMNS))
-        rows = run_loop(
-            LoopInputs(
-                robot,
-                gains,
-                ref,
-                dist,
-                sim,
-                est,
-                twist_sensor,
-                pose_sensor,
-                accel_std,
-                z0,
-                plant,
-                actuator,
-                schedule,
-                wheels,
-            ),
-            draws,
-            log,
+        inputs = LoopInputs(
+            robot,
+            gains,
+            ref,
+            dist,
+            sim,
+            est,
+            twist_sensor,
+            pose_sensor,
+            accel_std,
+            z0,
+            plant,
+            actuator,
+            schedule,
+            wheels,
         )
+        # No record: the metrics are accumulated row by row as the loop writes them, and
+        # the log holds only the kept rows and a scratch row.
+        acc = np.empty(N_ACCUMULATOR)
+        metrics_start(acc, v0, w0, settling_tolerance)
+        log = np.empty((n_kept + 1, N_COLUMNS))
+        state = initial_state(inputs, draws, keep_every, acc)
+        _, rows = run_stretch(inputs, draws, log, state, 0, False)
         if rows < n_rows:
             diverged[i] = True
             metrics[i, :] = np.nan
@@ -188,11 +193,10 @@ def run_batch(
             nees[i, :] = np.nan
             continue
         diverged[i] = False
-        metric_vector(log, sim.dt, v0, w0, settling_tolerance, metrics[i])
-        for j in range(position_error.shape[1]):
-            r = j * keep_every
-            position_error[i, j] = np.hypot(log[r, C_ED], log[r, C_EL])
-            nees[i, j] = log[r, C_NEES]
+        metrics_finish(acc, sim.dt, metrics[i])
+        for j in range(n_kept):
+            position_error[i, j] = np.hypot(log[j, C_ED], log[j, C_EL])
+            nees[i, j] = log[j, C_NEES]
 
 
 @dataclass(frozen=True, eq=False)

@@ -249,7 +249,7 @@ class TrackingEnv(gymnasium.Env):
         inputs, draws = kernel_inputs(scenario, physics=physics)
         inputs = inputs._replace(gains=inputs.gains._replace(kind=PYTHON))
         log = np.full((inputs.sim.n_steps + 1, N_COLUMNS), np.nan)
-        state = initial_state(inputs, draws)
+        state = initial_state(inputs, draws, 1, np.empty(0))
         stopped, k = run_stretch(inputs, draws, log, state, 0, False)
         # Step 0 is always an update, so the loop stops there before anything can go wrong.
         assert stopped and k == 0

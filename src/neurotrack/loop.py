@@ -112,6 +112,7 @@ from neurotrack.layout import (
     C_ZX,
     C_ZY,
 )
+from neurotrack.metrics import metrics_add
 from neurotrack.model import dynamics_rhs, saturate_torques, unicycle_rates
 from neurotrack.params import (
     BIOINSPIRED,
@@ -499,8 +500,9 @@ def _log_row(
 
     Parameters
     ----------
-    log : ndarray, shape (n_steps + 1, N_COLUMNS)
+    log : ndarray, shape (R, N_COLUMNS)
     k : int
+        The row (the step's, or the scratch row of a log that keeps fewer rows).
     t : float
         t_k, s.
     z : tuple of 6 float
@@ -674,6 +676,13 @@ class LoopState(NamedTuple):
         The encoders + gyro sensor's truth: wheel angles, encoder counts, gyro bias
         (``neurotrack.wheel_sensors.wheels_start``); with that sensor ``twist_hat`` and
         ``twist_cov`` are [v̂, ω̂, b̂_g] (3,) and its (3, 3) covariance.
+    metrics : ndarray, shape (N_ACCUMULATOR,) or (0,)
+        The run's metrics accumulator (``neurotrack.metrics.metrics_add`` on every row the
+        loop writes), or none.
+    keep : int
+        Which rows the log keeps: row k goes to log row k // keep when k % keep == 0, every
+        other row to the log's last row, a scratch row (1: every row, the full record;
+        0: none, a log of one scratch row).
     """
 
     z: np.ndarray
@@ -699,10 +708,12 @@ class LoopState(NamedTuple):
     timing: np.ndarray
     stamps: np.ndarray
     wheel: np.ndarray
+    metrics: np.ndarray
+    keep: int
 
 
 @njit(cache=True)
-def initial_state(inputs, draws):
+def initial_state(inputs, draws, keep, metrics):
     """The loop's state at t = 0 (see :class:`LoopState`).
 
     Parameters
@@ -710,6 +721,10 @@ def initial_state(inputs, draws):
     inputs : LoopInputs
     draws : NoiseDraws
         The run's random numbers (its initial-estimate stream is used here).
+    keep : int
+        The rows the log keeps (:class:`LoopState`; 1 for the full record).
+    metrics : ndarray, shape (N_ACCUMULATOR,) or (0,)
+        A metrics accumulator started by ``neurotrack.metrics.metrics_start``, or none.
 
     Returns
     -------
@@ -759,6 +774,8 @@ def initial_state(inputs, draws):
         timing,
         np.zeros((2, max(delay // ts.period, delay // ps.period) + 1), dtype=np.int64),
         wheel,
+        metrics,
+        keep,
     )
 
 
@@ -786,8 +803,9 @@ def run_stretch(inputs, draws, log, state, k0, resume):
         The run's configuration, initial state and plant.
     draws : NoiseDraws
         The run's random numbers, one row per step.
-    log : ndarray, shape (n_steps + 1, N_COLUMNS)
-        Output, columns as ``neurotrack.layout.COLUMNS``; row k is t_k = k·dt.
+    log : ndarray, shape (R, N_COLUMNS)
+        Output, columns as ``neurotrack.layout.COLUMNS``: the rows ``state.keep`` says (with
+        keep = 1, R = n_steps + 1 and row k is t_k = k·dt).
     state : LoopState
         From :func:`initial_state` or the previous stretch; updated in place.
     k0 : int
@@ -860,6 +878,9 @@ def run_stretch(inputs, draws, log, state, k0, resume):
     refilter = est.lag_handling == LAG_REFILTER
     law, hold, act_delay, act_lag = state.law, state.hold, state.act_delay, state.act_lag
     pause, command_in = state.pause, state.command
+    acc, keep = state.metrics, state.keep
+    online = acc.shape[0] > 0
+    scratch = log.shape[0] - 1
     adaptive_q = pose_q_input[0] > 0.0 or pose_q_input[1] > 0.0
     # Scratch space of the filters, allocated once per stretch.
     pose_new = np.empty(3)
@@ -1063,9 +1084,10 @@ def run_stretch(inputs, draws, log, state, k0, resume):
                 twist_cov[0, 0] if use_kf else 0.0,
                 twist_cov[1, 1] if use_kf else 0.0,
             )
+        r = k // keep if keep > 0 and k % keep == 0 else scratch
         _log_row(
             log,
-            k,
+            r,
             t,
             z,
             reference,
@@ -1078,7 +1100,9 @@ def run_stretch(inputs, draws, log, state, k0, resume):
             drive,
             (nees_twist, nis_twist, arrived, late, disorder, old),
         )
-        log[k, C_BGH] = twist_hat[2] if filtering and use_kf and wheels_on else math.nan
+        log[r, C_BGH] = twist_hat[2] if filtering and use_kf and wheels_on else math.nan
+        if online:
+            metrics_add(acc, log, r, dt)
         if k == n:
             break
         # Plant step with the applied torque and the step's process noise held.
@@ -1146,5 +1170,6 @@ def run_loop(inputs, draws, log):
         Rows written: ``n_steps + 1``, or fewer if the state became non-finite; 0 for a
         Python controller, which this loop cannot call (use ``neurotrack.simulate``).
     """
-    stopped, k = run_stretch(inputs, draws, log, initial_state(inputs, draws), 0, False)
+    state = initial_state(inputs, draws, 1, np.empty(0))
+    stopped, k = run_stretch(inputs, draws, log, state, 0, False)
     return 0 if stopped else k

@@ -2,9 +2,11 @@
 estimators' accuracy and health, and the figures users of other trackers report (cross- and
 along-track error, IAE, command jerk, torque saturation).
 
-One compiled implementation, :func:`metric_vector`, serves both a single run
-(:meth:`neurotrack.result.Result.metrics`) and every robot of a batch
-(``neurotrack.batch``), so the two cannot disagree.
+One compiled implementation serves both a single run and every robot of a batch, so the
+two cannot disagree: an accumulator (:func:`metrics_start`, :func:`metrics_add` per row,
+:func:`metrics_finish`).  :func:`metric_vector` runs it over a record
+(:meth:`neurotrack.result.Result.metrics`); the compiled loop runs it on each row as it
+writes it, so a batch robot (``neurotrack.batch``) keeps no record.
 """
 
 from __future__ import annotations
@@ -88,10 +90,14 @@ __all__ = [
     "COUNT_METRICS",
     "METRIC_NAMES",
     "METRIC_UNITS",
+    "N_ACCUMULATOR",
     "N_METRICS",
     "compute_metrics",
     "metric_vector",
+    "metrics_add",
     "metrics_dict",
+    "metrics_finish",
+    "metrics_start",
 ]
 
 # The estimation errors accumulated per row, in the order of their metrics from
@@ -107,9 +113,209 @@ if METRIC_NAMES[M_POSE_ESTIMATE_RMSE : M_POSE_ESTIMATE_RMSE + _N_ESTIMATION] != 
     raise ImportError("neurotrack.layout.METRIC_UNITS: the estimation metrics must stay adjacent")
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mean_square(sum_sq, count):
     return math.sqrt(sum_sq / count) if count > 0 else math.nan
+
+
+# The accumulator: the running sums of one run, one slot each (``A_…``), then the eight
+# estimation errors' sums and counts.  A row's torque effort and saturation are added when
+# the next row arrives, since the last row's torque is never applied.
+(
+    A_ROWS, A_SUM_POS, A_SUM_TH, A_MAX_POS, A_SUM_ABS_POS, A_FIRST_POS, A_LAST_POS,
+    A_SUM_CT, A_SUM_AT, A_MAX_CT, A_SUM_JERK, A_V_BACK1, A_V_BACK2,
+    A_PREV_V, A_PREV_W, A_JUMP_V, A_JUMP_W, A_PEAK_V, A_PEAK_W,
+    A_PEAK_TAU, A_TORQUE_NAN, A_EFFORT, A_EFFORT_DUE, A_SATURATED, A_SATURATED_NAN,
+    A_SATURATED_DUE, A_ABOVE, A_EVER_ABOVE, A_SETTLED_AT, A_TOLERANCE,
+    A_NEES_SUM, A_NEES_N, A_NIS_SUM, A_NIS_N, A_REJECTED, A_REPAIRS,
+    A_TWIST_NEES_SUM, A_TWIST_NEES_N, A_ARRIVED, A_LATE, A_DISORDER, A_OLD,
+    A_ESTIMATION,
+) = range(43)  # fmt: skip
+N_ACCUMULATOR = A_ESTIMATION + 2 * _N_ESTIMATION
+"""Slots of a metrics accumulator (:func:`metrics_start`)."""
+
+
+@njit(cache=True)
+def metrics_start(acc, v0, w0, settling_tolerance):
+    """Reset a metrics accumulator for a new run.
+
+    Parameters
+    ----------
+    acc : ndarray, shape (N_ACCUMULATOR,)
+        The accumulator, overwritten.
+    v0, w0 : float
+        The robot's initial twist, m/s, rad/s (the start-up jump is taken from it).
+    settling_tolerance : float
+        m.
+    """
+    acc[:] = 0.0
+    acc[A_PREV_V] = v0
+    acc[A_PREV_W] = w0
+    acc[A_TOLERANCE] = settling_tolerance
+    acc[A_EFFORT_DUE] = math.nan
+    acc[A_SATURATED_DUE] = math.nan
+
+
+@njit(cache=True, inline="always")
+def metrics_add(acc, log, k, dt):
+    """Add row k of a record to a metrics accumulator (see :func:`metric_vector`).
+
+    The one per-row step of every metric: :func:`metric_vector` calls it on each row of a
+    record, and the compiled loop on each row as it writes it, so a batch robot needs no
+    log for its metrics and equals its single run bit for bit.
+
+    Parameters
+    ----------
+    acc : ndarray, shape (N_ACCUMULATOR,)
+        From :func:`metrics_start`; updated in place.
+    log : ndarray, shape (R, len(COLUMNS))
+        Holds the row.
+    k : int
+        Its index in ``log``.
+    dt : float
+        Step, s.
+    """
+    row = log[k]
+    n = acc[A_ROWS]
+    x, y, th, v, w = row[C_X], row[C_Y], row[C_TH], row[C_V], row[C_W]
+    pos = math.hypot(row[C_ED], row[C_EL])
+    acc[A_SUM_POS] += pos * pos
+    acc[A_SUM_TH] += row[C_ETH] * row[C_ETH]
+    acc[A_MAX_POS] = max(acc[A_MAX_POS], pos)
+    acc[A_SUM_ABS_POS] += pos
+    if n == 0:
+        acc[A_FIRST_POS] = pos
+    acc[A_LAST_POS] = pos
+    e_x, e_y = row[C_XR] - x, row[C_YR] - y
+    c, s = math.cos(row[C_THR]), math.sin(row[C_THR])
+    e_at = c * e_x + s * e_y
+    e_ct = -s * e_x + c * e_y
+    acc[A_SUM_AT] += e_at * e_at
+    acc[A_SUM_CT] += e_ct * e_ct
+    acc[A_MAX_CT] = max(acc[A_MAX_CT], abs(e_ct))
+    # The second difference centred on the previous row, so one pass keeps two rows back.
+    v_cmd, w_cmd = row[C_VC], row[C_WC]
+    if n >= 2:
+        d2 = v_cmd - 2.0 * acc[A_V_BACK1] + acc[A_V_BACK2]
+        acc[A_SUM_JERK] += d2 * d2
+    acc[A_V_BACK2], acc[A_V_BACK1] = acc[A_V_BACK1], v_cmd
+    # Settling: the time of the row after the last one above the tolerance.
+    if acc[A_ABOVE] > 0.0:
+        acc[A_SETTLED_AT] = row[C_T]
+    above = pos > acc[A_TOLERANCE]
+    acc[A_ABOVE] = 1.0 if above else 0.0
+    if above:
+        acc[A_EVER_ABOVE] = 1.0
+    acc[A_JUMP_V] = max(acc[A_JUMP_V], abs(v_cmd - acc[A_PREV_V]))
+    acc[A_JUMP_W] = max(acc[A_JUMP_W], abs(w_cmd - acc[A_PREV_W]))
+    acc[A_PREV_V], acc[A_PREV_W] = v_cmd, w_cmd
+    acc[A_PEAK_V] = max(acc[A_PEAK_V], abs(v_cmd))
+    acc[A_PEAK_W] = max(acc[A_PEAK_W], abs(w_cmd))
+    # The previous row's torque was applied, since this row follows it.
+    if not math.isnan(acc[A_EFFORT_DUE]):
+        acc[A_EFFORT] += acc[A_EFFORT_DUE]
+    if n > 0:
+        if math.isnan(acc[A_SATURATED_DUE]):
+            acc[A_SATURATED_NAN] = 1.0
+        else:
+            acc[A_SATURATED] += acc[A_SATURATED_DUE]
+    tr, tl = row[C_TR], row[C_TL]
+    acc[A_EFFORT_DUE] = math.nan
+    if math.isnan(tr) or math.isnan(tl):
+        acc[A_TORQUE_NAN] = 1.0
+    else:
+        acc[A_PEAK_TAU] = max(acc[A_PEAK_TAU], abs(tr), abs(tl))
+        acc[A_EFFORT_DUE] = (tr * tr + tl * tl) * dt
+    acc[A_SATURATED_DUE] = row[C_SAT]
+    errors = (
+        math.hypot(x - row[C_XH], y - row[C_YH]),
+        math.hypot(x - row[C_ZX], y - row[C_ZY]),
+        wrap_angle(th - row[C_THH]),
+        wrap_angle(th - row[C_ZTH]),
+        v - row[C_VH],
+        v - row[C_ZV],
+        w - row[C_WH],
+        w - row[C_ZW],
+    )
+    for j in range(_N_ESTIMATION):
+        e = errors[j]
+        if math.isfinite(e):
+            acc[A_ESTIMATION + j] += e * e
+            acc[A_ESTIMATION + _N_ESTIMATION + j] += 1.0
+    if math.isfinite(row[C_NEES]):
+        acc[A_NEES_SUM] += row[C_NEES]
+        acc[A_NEES_N] += 1.0
+    if math.isfinite(row[C_NIS]):
+        acc[A_NIS_SUM] += row[C_NIS]
+        acc[A_NIS_N] += 1.0
+    acc[A_REJECTED] += row[C_REJ]
+    acc[A_REPAIRS] += row[C_REP]
+    if math.isfinite(row[C_NEES_TW]):
+        acc[A_TWIST_NEES_SUM] += row[C_NEES_TW]
+        acc[A_TWIST_NEES_N] += 1.0
+    acc[A_ARRIVED] += row[C_ARR]
+    acc[A_LATE] += row[C_LATE]
+    acc[A_DISORDER] += row[C_OOO]
+    acc[A_OLD] += row[C_OLD]
+    acc[A_ROWS] = n + 1.0
+
+
+@njit(cache=True)
+def metrics_finish(acc, dt, out):
+    """The metrics of the rows added to an accumulator, in the order of :data:`METRIC_NAMES`.
+
+    Parameters
+    ----------
+    acc : ndarray, shape (N_ACCUMULATOR,)
+        At least one row added (:func:`metrics_add`).
+    dt : float
+        Step, s.
+    out : ndarray, shape (N_METRICS,)
+        Receives the metrics (see :func:`metric_vector`).
+    """
+    n = acc[A_ROWS]
+    torque_nan = acc[A_TORQUE_NAN] > 0.0
+    out[M_POSITION_RMSE] = math.sqrt(acc[A_SUM_POS] / n)
+    out[M_HEADING_RMSE] = math.sqrt(acc[A_SUM_TH] / n)
+    out[M_FINAL_POSITION_ERROR] = acc[A_LAST_POS]
+    out[M_MAX_POSITION_ERROR] = acc[A_MAX_POS]
+    out[M_VELOCITY_JUMP] = acc[A_JUMP_V]
+    out[M_ANGULAR_VELOCITY_JUMP] = acc[A_JUMP_W]
+    out[M_PEAK_V_CMD] = acc[A_PEAK_V]
+    out[M_PEAK_OMEGA_CMD] = acc[A_PEAK_W]
+    out[M_PEAK_TORQUE] = math.nan if torque_nan else acc[A_PEAK_TAU]
+    out[M_CONTROL_EFFORT] = math.nan if torque_nan else acc[A_EFFORT]
+    if acc[A_EVER_ABOVE] == 0.0:
+        out[M_SETTLING_TIME] = 0.0
+    elif acc[A_ABOVE] > 0.0:
+        out[M_SETTLING_TIME] = math.nan
+    else:
+        out[M_SETTLING_TIME] = acc[A_SETTLED_AT]
+    for j in range(_N_ESTIMATION):
+        out[M_POSE_ESTIMATE_RMSE + j] = _mean_square(
+            acc[A_ESTIMATION + j], acc[A_ESTIMATION + _N_ESTIMATION + j]
+        )
+    nees_n, nis_n, twist_n = acc[A_NEES_N], acc[A_NIS_N], acc[A_TWIST_NEES_N]
+    out[M_NEES_MEAN] = acc[A_NEES_SUM] / nees_n if nees_n > 0 else math.nan
+    out[M_NIS_MEAN] = acc[A_NIS_SUM] / nis_n if nis_n > 0 else math.nan
+    out[M_REJECTED_READINGS] = acc[A_REJECTED]
+    out[M_COVARIANCE_REPAIRS] = acc[A_REPAIRS]
+    out[M_CROSS_TRACK_RMSE] = math.sqrt(acc[A_SUM_CT] / n)
+    out[M_CROSS_TRACK_MAX] = acc[A_MAX_CT]
+    out[M_ALONG_TRACK_RMSE] = math.sqrt(acc[A_SUM_AT] / n)
+    # Trapezoid rule: every row weighs dt but the first and the last, dt/2.
+    out[M_POSITION_IAE] = dt * (acc[A_SUM_ABS_POS] - 0.5 * (acc[A_FIRST_POS] + acc[A_LAST_POS]))
+    out[M_V_CMD_JERK_RMS] = math.sqrt(acc[A_SUM_JERK] / (n - 2)) / (dt * dt) if n >= 3 else math.nan
+    saturated_nan = acc[A_SATURATED_NAN] > 0.0
+    out[M_TORQUE_SATURATION_FRACTION] = (
+        math.nan if saturated_nan or n < 2 else acc[A_SATURATED] / (n - 1)
+    )
+    out[M_TWIST_NEES_MEAN] = acc[A_TWIST_NEES_SUM] / twist_n if twist_n > 0 else math.nan
+    # NaN counts (a record of an earlier release, or a replay's unknown stamps) give NaN.
+    arrived = acc[A_ARRIVED]
+    out[M_LATE_SHARE] = acc[A_LATE] / arrived if arrived > 0 else math.nan
+    out[M_OUT_OF_ORDER_SHARE] = acc[A_DISORDER] / arrived if arrived > 0 else math.nan
+    out[M_TOO_OLD_READINGS] = acc[A_OLD]
 
 
 @njit(cache=True)
@@ -163,147 +369,15 @@ def metric_vector(log, dt, v0, w0, settling_tolerance, out):
         m.
     out : ndarray, shape (N_METRICS,)
         Receives the metrics.
+
+    The rows go through :func:`metrics_add` one by one, the step the compiled loop takes
+    on each row it writes (``neurotrack.batch``), then :func:`metrics_finish`.
     """
-    n = log.shape[0]
-    sum_pos = 0.0
-    sum_ct = 0.0
-    sum_at = 0.0
-    max_ct = 0.0
-    sum_abs_pos = 0.0
-    sum_jerk = 0.0
-    v_back1 = 0.0
-    v_back2 = 0.0
-    saturated = 0.0
-    saturated_nan = False
-    sum_th = 0.0
-    max_pos = 0.0
-    jump_v = 0.0
-    jump_w = 0.0
-    peak_v = 0.0
-    peak_w = 0.0
-    peak_tau = 0.0
-    effort = 0.0
-    last_above = -1
-    acc = np.zeros(_N_ESTIMATION)
-    cnt = np.zeros(_N_ESTIMATION)
-    nees_sum = 0.0
-    nees_n = 0
-    nis_sum = 0.0
-    nis_n = 0
-    rejected = 0.0
-    repairs = 0.0
-    twist_nees_sum = 0.0
-    twist_nees_n = 0
-    arrived = 0.0
-    late = 0.0
-    disorder = 0.0
-    old = 0.0
-    prev_v, prev_w = v0, w0
-    torque_nan = False
-    for k in range(n):
-        row = log[k]
-        x, y, th, v, w = row[C_X], row[C_Y], row[C_TH], row[C_V], row[C_W]
-        pos = math.hypot(row[C_ED], row[C_EL])
-        sum_pos += pos * pos
-        sum_th += row[C_ETH] * row[C_ETH]
-        max_pos = max(max_pos, pos)
-        sum_abs_pos += pos
-        e_x, e_y = row[C_XR] - x, row[C_YR] - y
-        c, s = math.cos(row[C_THR]), math.sin(row[C_THR])
-        e_at = c * e_x + s * e_y
-        e_ct = -s * e_x + c * e_y
-        sum_at += e_at * e_at
-        sum_ct += e_ct * e_ct
-        max_ct = max(max_ct, abs(e_ct))
-        # The second difference centred on the previous row, so one pass keeps two rows back.
-        if k >= 2:
-            d2 = row[C_VC] - 2.0 * v_back1 + v_back2
-            sum_jerk += d2 * d2
-        v_back2, v_back1 = v_back1, row[C_VC]
-        if pos > settling_tolerance:
-            last_above = k
-        jump_v = max(jump_v, abs(row[C_VC] - prev_v))
-        jump_w = max(jump_w, abs(row[C_WC] - prev_w))
-        prev_v, prev_w = row[C_VC], row[C_WC]
-        peak_v = max(peak_v, abs(row[C_VC]))
-        peak_w = max(peak_w, abs(row[C_WC]))
-        tr, tl = row[C_TR], row[C_TL]
-        if math.isnan(tr) or math.isnan(tl):
-            torque_nan = True
-        else:
-            peak_tau = max(peak_tau, abs(tr), abs(tl))
-            if k < n - 1:
-                effort += (tr * tr + tl * tl) * dt
-        if k < n - 1:
-            if math.isnan(row[C_SAT]):
-                saturated_nan = True
-            else:
-                saturated += row[C_SAT]
-        errors = (
-            math.hypot(x - row[C_XH], y - row[C_YH]),
-            math.hypot(x - row[C_ZX], y - row[C_ZY]),
-            wrap_angle(th - row[C_THH]),
-            wrap_angle(th - row[C_ZTH]),
-            v - row[C_VH],
-            v - row[C_ZV],
-            w - row[C_WH],
-            w - row[C_ZW],
-        )
-        for j in range(_N_ESTIMATION):
-            e = errors[j]
-            if math.isfinite(e):
-                acc[j] += e * e
-                cnt[j] += 1.0
-        if math.isfinite(row[C_NEES]):
-            nees_sum += row[C_NEES]
-            nees_n += 1
-        if math.isfinite(row[C_NIS]):
-            nis_sum += row[C_NIS]
-            nis_n += 1
-        rejected += row[C_REJ]
-        repairs += row[C_REP]
-        if math.isfinite(row[C_NEES_TW]):
-            twist_nees_sum += row[C_NEES_TW]
-            twist_nees_n += 1
-        arrived += row[C_ARR]
-        late += row[C_LATE]
-        disorder += row[C_OOO]
-        old += row[C_OLD]
-    out[M_POSITION_RMSE] = math.sqrt(sum_pos / n)
-    out[M_HEADING_RMSE] = math.sqrt(sum_th / n)
-    out[M_FINAL_POSITION_ERROR] = math.hypot(log[n - 1, C_ED], log[n - 1, C_EL])
-    out[M_MAX_POSITION_ERROR] = max_pos
-    out[M_VELOCITY_JUMP] = jump_v
-    out[M_ANGULAR_VELOCITY_JUMP] = jump_w
-    out[M_PEAK_V_CMD] = peak_v
-    out[M_PEAK_OMEGA_CMD] = peak_w
-    out[M_PEAK_TORQUE] = math.nan if torque_nan else peak_tau
-    out[M_CONTROL_EFFORT] = math.nan if torque_nan else effort
-    if last_above < 0:
-        out[M_SETTLING_TIME] = 0.0
-    elif last_above == n - 1:
-        out[M_SETTLING_TIME] = math.nan
-    else:
-        out[M_SETTLING_TIME] = log[last_above + 1, C_T]
-    for j in range(_N_ESTIMATION):
-        out[M_POSE_ESTIMATE_RMSE + j] = _mean_square(acc[j], cnt[j])
-    out[M_NEES_MEAN] = nees_sum / nees_n if nees_n > 0 else math.nan
-    out[M_NIS_MEAN] = nis_sum / nis_n if nis_n > 0 else math.nan
-    out[M_REJECTED_READINGS] = rejected
-    out[M_COVARIANCE_REPAIRS] = repairs
-    out[M_CROSS_TRACK_RMSE] = math.sqrt(sum_ct / n)
-    out[M_CROSS_TRACK_MAX] = max_ct
-    out[M_ALONG_TRACK_RMSE] = math.sqrt(sum_at / n)
-    # Trapezoid rule: every row weighs dt but the first and the last, dt/2.
-    first_pos = math.hypot(log[0, C_ED], log[0, C_EL])
-    out[M_POSITION_IAE] = dt * (sum_abs_pos - 0.5 * (first_pos + out[M_FINAL_POSITION_ERROR]))
-    out[M_V_CMD_JERK_RMS] = math.sqrt(sum_jerk / (n - 2)) / (dt * dt) if n >= 3 else math.nan
-    out[M_TORQUE_SATURATION_FRACTION] = math.nan if saturated_nan or n < 2 else saturated / (n - 1)
-    out[M_TWIST_NEES_MEAN] = twist_nees_sum / twist_nees_n if twist_nees_n > 0 else math.nan
-    # NaN counts (a record of an earlier release, or a replay's unknown stamps) give NaN.
-    out[M_LATE_SHARE] = late / arrived if arrived > 0 else math.nan
-    out[M_OUT_OF_ORDER_SHARE] = disorder / arrived if arrived > 0 else math.nan
-    out[M_TOO_OLD_READINGS] = old
+    acc = np.empty(N_ACCUMULATOR)
+    metrics_start(acc, v0, w0, settling_tolerance)
+    for k in range(log.shape[0]):
+        metrics_add(acc, log, k, dt)
+    metrics_finish(acc, dt, out)
 
 
 def metrics_dict(values: np.ndarray) -> dict[str, float | int | None]:

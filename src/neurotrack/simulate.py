@@ -141,7 +141,7 @@ def run_controlled(scenario, inputs, draws, log, controller: Controller) -> int:
         The controller returned something other than four finite numbers.
     """
     controller.reset(scenario)
-    state = initial_state(inputs, draws)
+    state = initial_state(inputs, draws, 1, np.empty(0))
     dt = inputs.sim.dt
     stopped, k = run_stretch(inputs, draws, log, state, 0, False)
     while stopped:
