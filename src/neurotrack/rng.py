@@ -267,9 +267,14 @@ def seed_streams(seed, keys, states):
 
 
 # ------------------------------------------------------------------------------- the draws
+#
+# Inlined into the caller (numba IR inlining): as a call, a draw pays for handing ``states``
+# across the boundary (a reference-count round trip, and the call itself), which measured
+# about as much as the ziggurat; inlined, a normal costs what numba's own Generator method does
+# (benchmarks/bench_rng.py).
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def next_uint64(states, i):
     """The next 64 random bits of stream i (``PCG64.random_raw``): step, then XSL-RR output.
 
@@ -292,7 +297,7 @@ def next_uint64(states, i):
     return (value >> rot) | (value << ((_U64 - rot) & _U63))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def next_double(states, i):
     """A uniform draw in [0, 1) from stream i (``Generator.random``: ``(u >> 11) * 2**-53``).
 
@@ -310,7 +315,7 @@ def next_double(states, i):
     return float(next_uint64(states, i) >> _U11) * _TWO_POW_M53
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _normal_tail(states, i, negative):
     """The ziggurat's tail beyond r (idx 0): Marsaglia's exponential rejection.
 
@@ -323,7 +328,7 @@ def _normal_tail(states, i, negative):
             return -(ziggurat_nor_r + xx) if negative else ziggurat_nor_r + xx
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def standard_normal(states, i):
     """A standard normal draw from stream i (``Generator.standard_normal``).
 
