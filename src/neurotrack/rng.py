@@ -271,7 +271,8 @@ def seed_streams(seed, keys, states):
 # Inlined into the caller (numba IR inlining): as a call, a draw pays for handing ``states``
 # across the boundary (a reference-count round trip, and the call itself), which measured
 # about as much as the ziggurat; inlined, a normal costs what numba's own Generator method does
-# (benchmarks/bench_rng.py).
+# (benchmarks/bench_rng.py). A caller's numba cache then holds a copy of them: after editing
+# this module, delete the caches (the caller's file did not change, so numba reuses them).
 
 
 @njit(cache=True, inline="always")
