@@ -23,7 +23,7 @@ from neurotrack.control.torque import torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
 from neurotrack.estimation.pose_model import input_noise_cov, motion_input, pose_motion
 from neurotrack.loop import initial_estimate, integrate_step
-from neurotrack.lowering import kernel_inputs
+from neurotrack.lowering import kernel_inputs, reference_draws
 from neurotrack.model import saturate_torques
 from neurotrack.params import MOTION_EULER
 from neurotrack.reference import reference_state
@@ -85,7 +85,7 @@ def filterpy_loop(scenario):
     tuple of ndarray
         True poses and the UKF's estimates, shapes (T, 3).
     """
-    inputs, draws = kernel_inputs(scenario)
+    inputs, draws = kernel_inputs(scenario, draw=False)[0], reference_draws(scenario)
     robot, gains, ref, dist, sim, est, tw, po, accel, z0 = inputs[:10]
     dt = sim.dt
     kf = KalmanFilter(dim_x=2, dim_z=2, dim_u=2)

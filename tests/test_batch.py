@@ -59,15 +59,6 @@ def test_results_do_not_depend_on_batch_size_or_threads(scenario):
     assert not np.array_equal(a.metrics[0], a.metrics[1])
 
 
-def test_chunks_join_seamlessly(scenario, monkeypatch):
-    import neurotrack.batch as batch_module
-
-    whole = simulate_batch(scenario, n_runs=7)
-    monkeypatch.setattr(batch_module, "CHUNK", 3)
-    chunked = simulate_batch(scenario, n_runs=7)
-    assert whole.metrics.tobytes() == chunked.metrics.tobytes()
-
-
 def test_kept_series_are_the_single_runs_rows(scenario):
     batch = simulate_batch(scenario, seeds=[4, 9], keep_every=25)
     assert batch.position_error.shape == (2, 13) and batch.t.shape == (13,)

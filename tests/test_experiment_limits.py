@@ -18,16 +18,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from neurotrack import load_scenario
+from neurotrack import load_scenario, simulate
 from neurotrack.cli import app
 from neurotrack.experiments import SweepError, parse_grid, plan_sweep, run_montecarlo
 from neurotrack.experiments import executor as ex
 from neurotrack.experiments.montecarlo import default_keep_every, montecarlo_memory
 from neurotrack.experiments.sweep import run_sweep
 from neurotrack.io.experiments import write_montecarlo, write_sweep
-from neurotrack.layout import N_COLUMNS, N_METRICS
+from neurotrack.layout import N_METRICS
 from neurotrack.scenario import ScenarioError
-from neurotrack.sensors import draw_noise, noise_generators
 
 runner = CliRunner()
 
@@ -58,11 +57,10 @@ def nothing_runs(monkeypatch):
 # ---------------------------------------------------------------- memory
 
 
-def test_noise_columns_are_what_draw_noise_draws():
-    draws = draw_noise(noise_generators(3), 7)
-    per_row = sum(a.shape[1] for a in draws if a.ndim == 2 and a.shape[0] == 7)
-    assert per_row == ex.NOISE_COLUMNS
-    assert ex.robot_bytes(6) == 7 * (N_COLUMNS + per_row) * 8
+def test_a_robot_is_estimated_at_its_full_log():
+    assert (
+        ex.robot_bytes(6) == simulate(load_scenario("report", {"sim.duration": 0.06})).data.nbytes
+    )
 
 
 def test_machine_memory_is_known_here_and_is_the_default_limit():

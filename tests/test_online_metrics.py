@@ -15,7 +15,7 @@ from neurotrack.scenario import load_scenario, preset_names
 
 
 def _inputs(scenario):
-    """(physics or None, inputs, draws): the physics must outlive the run, whose plant
+    """(physics or None, inputs, noise): the physics must outlive the run, whose plant
     record points into its model and data."""
     physics = None
     if PLANT.code(scenario.plant.kind) == PLANT_MUJOCO:
@@ -27,13 +27,13 @@ def _inputs(scenario):
 
 def _run(scenario, keep, n_log_rows):
     """(online metrics, the log) of one run whose log keeps ``keep`` (see ``LoopState``)."""
-    physics, inputs, draws = _inputs(scenario)
+    physics, inputs, noise = _inputs(scenario)
     v0, w0 = (float(x) for x in scenario.initial.twist)
     acc = np.empty(N_ACCUMULATOR)
     metrics_start(acc, v0, w0, float(scenario.metrics.settling_tolerance))
     log = np.full((n_log_rows, N_COLUMNS), np.nan)
-    state = initial_state(inputs, draws, keep, acc)
-    stopped, rows = run_stretch(inputs, draws, log, state, 0, False)
+    state = initial_state(inputs, noise, keep, acc)
+    stopped, rows = run_stretch(inputs, log, state, 0, False)
     assert not stopped and rows == scenario.n_steps + 1
     del physics
     online = np.empty(N_METRICS)

@@ -24,7 +24,7 @@ from neurotrack.experiments.benchmark import paired_interval
 from neurotrack.experiments.stats import nees_band
 from neurotrack.layout import COLUMNS, METRIC_INDEX
 from neurotrack.loop import initial_estimate, integrate_step, twist_nees
-from neurotrack.lowering import kernel_inputs
+from neurotrack.lowering import kernel_inputs, reference_draws
 from neurotrack.model import saturate_torques
 from neurotrack.reference import reference_state
 from neurotrack.scenario import ScenarioError
@@ -62,7 +62,7 @@ def _refiltered_by_definition(scenario):
 
     Returns the pose estimates, shape (T, 3).
     """
-    inputs, draws = kernel_inputs(scenario)
+    inputs, draws = kernel_inputs(scenario, draw=False)[0], reference_draws(scenario)
     robot, gains, ref, dist, sim, est, tw, po, accel, z0 = inputs[:10]
     dt, n = sim.dt, sim.n_steps
     pose0, twist0 = initial_estimate(est, draws.initial)
@@ -168,7 +168,7 @@ def test_late_and_out_of_order_counts_follow_the_draws(lag):
     arrived at an earlier step (or the same step, fused first by stamp order)."""
     scenario = load_scenario("report", {**LATE, "estimator.lag_handling": lag})
     data = simulate(scenario).data
-    inputs, draws = kernel_inputs(scenario)
+    inputs, draws = kernel_inputs(scenario, draw=False)[0], reference_draws(scenario)
     n = inputs.sim.n_steps
     expect = {"arrived": 0, "late": 0, "out_of_order": 0}
     for column, sensor, faults in (
@@ -197,7 +197,7 @@ def test_readings_older_than_the_history_are_dropped_and_counted():
         "report", {**LATE, "estimator.lag_handling": "refilter", "estimator.history": history}
     )
     data = simulate(scenario).data
-    inputs, draws = kernel_inputs(scenario)
+    inputs, draws = kernel_inputs(scenario, draw=False)[0], reference_draws(scenario)
     delay = _delays(draws, 1, inputs.pose_sensor)
     n, po = inputs.sim.n_steps, inputs.pose_sensor
     taken = [j for j in range(0, n + 1, po.period) if draws.pose_faults[j, 0] >= po.dropout]
@@ -230,7 +230,7 @@ def test_refilter_needs_a_history_as_long_as_the_latency():
 def _readings_with_stamps(scenario, data):
     """Every reading of a run with its stamp and arrival step, from the draws and the true
     states the log holds: [(arrival, kind, stamp, value)], in the order the loop fuses."""
-    inputs, draws = kernel_inputs(scenario)
+    inputs, draws = kernel_inputs(scenario, draw=False)[0], reference_draws(scenario)
     n = inputs.sim.n_steps
     truth = np.empty((1, 5))
     out = []
@@ -260,7 +260,7 @@ def test_the_tracker_fed_late_readings_at_their_stamps_is_the_loop(lag):
     scenario = load_scenario("report", {**LATE, "estimator.lag_handling": lag})
     data = simulate(scenario).data
     dt, n = scenario.sim.dt, scenario.n_steps
-    inputs, draws = kernel_inputs(scenario)
+    inputs, draws = kernel_inputs(scenario, draw=False)[0], reference_draws(scenario)
     pose0, twist0 = initial_estimate(inputs.est, draws.initial)
     tracker = Tracker(scenario, pose0=pose0, twist0=twist0)
     readings = _readings_with_stamps(scenario, data)
@@ -297,8 +297,8 @@ def test_jitter_needs_the_noise_on_and_leaves_other_draws_alone():
     """Jitter draws come from their own stream: turning it on changes no other draw, and
     with noise.enabled = false there is none."""
     base = {"sim.duration": 1.0, "sensors.pose_latency": 2}
-    _, plain = kernel_inputs(load_scenario("report", base))
-    _, jittered = kernel_inputs(load_scenario("report", {**base, "sensors.pose_latency_jitter": 3}))
+    plain = reference_draws(load_scenario("report", base))
+    jittered = reference_draws(load_scenario("report", {**base, "sensors.pose_latency_jitter": 3}))
     for name in ("process", "twist", "pose", "twist_faults", "pose_faults", "initial"):
         np.testing.assert_array_equal(getattr(plain, name), getattr(jittered, name))
     assert plain.jitter.shape == (0, 2) and jittered.jitter.shape == (101, 2)

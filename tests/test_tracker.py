@@ -40,7 +40,7 @@ from neurotrack.layout import (
     C_ZY,
 )
 from neurotrack.loop import initial_estimate
-from neurotrack.lowering import kernel_inputs
+from neurotrack.lowering import kernel_inputs, reference_draws
 from neurotrack.model import saturate_torques
 from neurotrack.tracker import Tracker
 
@@ -94,7 +94,7 @@ def _tracker_for(scenario) -> Tracker:
     ideal = scenario.model_copy(
         update={"plant": scenario.plant.model_copy(update={"kind": "ideal"})}
     )
-    inputs, draws = kernel_inputs(ideal)
+    inputs, draws = kernel_inputs(ideal, draw=False)[0], reference_draws(ideal)
     pose0, twist0 = initial_estimate(inputs.est, draws.initial)
     return Tracker(scenario, pose0=pose0, twist0=twist0)
 

@@ -23,7 +23,7 @@ from neurotrack.estimation.wheel_kf import (
 )
 from neurotrack.layout import COLUMN_INDEX, METRIC_NAMES
 from neurotrack.loop import initial_estimate
-from neurotrack.lowering import kernel_inputs
+from neurotrack.lowering import kernel_inputs, reference_draws
 from neurotrack.replay import Series, replay
 from neurotrack.scenario import ScenarioError, load_scenario
 from neurotrack.sensors import draw_noise, noise_generators
@@ -398,7 +398,7 @@ def test_kf_drag_with_encoders_is_refused():
 
 def _wheel_readings(scenario, log):
     """The loop's raw wheel readings by step, rebuilt from the logged truth and the draws."""
-    inputs, draws = kernel_inputs(scenario)
+    inputs, draws = kernel_inputs(scenario, draw=False)[0], reference_draws(scenario)
     w = inputs.wheels
     v, om = log[:, COLUMN_INDEX["v"]], log[:, COLUMN_INDEX["omega"]]
     state = np.zeros(WHEEL_STATE)

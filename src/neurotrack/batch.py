@@ -1,14 +1,14 @@
 """Many robots in one compiled call: Monte Carlo over noise realisations.
 
 Every robot of a batch runs the single-robot loop (:func:`neurotrack.loop.run_stretch`)
-with its own seed: inside a ``prange`` over robots, each robot draws its noise from its own
-generators (:func:`neurotrack.sensors.draw_noise`, the same streams as a single run) and
-runs the loop with no record: its metrics are accumulated as the loop writes each row
-(:func:`neurotrack.metrics.metrics_add`, the step :func:`neurotrack.metrics.metric_vector`
-takes on a single run's record), and only the rows of a decimated position error and NEES
-are kept, on request.  So run i of a batch equals ``simulate`` with ``sim.seed = seeds[i]``
-bit for bit, whatever N, the thread count or the machine, and memory is O(N) plus the kept
-rows.
+with its own seed: inside a ``prange`` over robots, each robot seeds its own streams from
+its seed (:func:`neurotrack.sensors.seed_noise`, the same streams as a single run, no
+Python object per robot) and runs the loop with no record: its metrics are accumulated as
+the loop writes each row (:func:`neurotrack.metrics.metrics_add`, the step
+:func:`neurotrack.metrics.metric_vector` takes on a single run's record), and only the rows
+of a decimated position error and NEES are kept, on request.  So run i of a batch equals
+``simulate`` with ``sim.seed = seeds[i]`` bit for bit, whatever N, the thread count or the
+machine, and memory is O(N) plus the kept rows.
 """
 
 from __future__ import annotations
@@ -20,22 +20,18 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
-from numba.typed import List
 
 from neurotrack.errors import InputError
 from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_METRICS
 from neurotrack.loop import LoopInputs, initial_state, run_stretch
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import N_ACCUMULATOR, metric_vector, metrics_finish, metrics_start
-from neurotrack.params import CONTROLLER, ENCODERS_GYRO, is_external
+from neurotrack.params import CONTROLLER, is_external
 from neurotrack.scenario import SEED_LIMIT, Scenario, with_overrides
-from neurotrack.sensors import draw_noise, noise_generators
+from neurotrack.sensors import seed_noise
 from neurotrack.simulate import SimulationError, revalidate, simulate
 
 __all__ = ["METRIC_NAMES", "SEED_LIMIT", "BatchResult", "check_seeds", "simulate_batch"]
-
-CHUNK = 4096
-"""Robots per compiled call (bounds the memory held by their random generators)."""
 
 # Every run's seed is a valid sim.seed (0 <= seed < SEED_LIMIT = 2**62, the scenario's
 # range), so that run i of a batch is the single run of its seed.
@@ -124,7 +120,7 @@ def run_batch(
     actuator,
     schedule,
     wheels,
-    generators,
+    seeds,
     v0,
     w0,
     settling_tolerance,
@@ -143,8 +139,8 @@ def run_batch(
         The fields of the :class:`neurotrack.loop.LoopInputs` shared by every robot (the
         plant is the ideal one, which holds no state): a parallel loop cannot take a
         record of records, so its body builds the record itself.
-    generators : numba.typed.List of tuple
-        Per robot, the generators of :func:`neurotrack.sensors.noise_generators`.
+    seeds : ndarray of int64, shape (N,)
+        Each robot's seed: its streams are seeded here (:func:`neurotrack.sensors.seed_noise`).
     v0, w0, settling_tolerance : float
         For :func:`neurotrack.metrics.metric_vector`.
     keep_every : int
@@ -157,12 +153,8 @@ def run_batch(
         Receive the kept rows (K = 0 when ``keep_every`` is 0).
     """
     n_rows = sim.n_steps + 1
-    jitter = twist_sensor.jitter > 0 or pose_sensor.jitter > 0
-    on = wheels.kind == ENCODERS_GYRO
     n_kept = position_error.shape[1]
     for i in prange(metrics.shape[0]):
-        # prange indices are unsigned; a typed list is indexed with a signed integer.
-        draws = draw_noise(generators[np.int64(i)], n_rows, jitter, on)
         inputs = LoopInputs(
             robot,
             gains,
@@ -184,8 +176,8 @@ def run_batch(
         acc = np.empty(N_ACCUMULATOR)
         metrics_start(acc, v0, w0, settling_tolerance)
         log = np.empty((n_kept + 1, N_COLUMNS))
-        state = initial_state(inputs, draws, keep_every, acc)
-        _, rows = run_stretch(inputs, draws, log, state, 0, False)
+        state = initial_state(inputs, seed_noise(seeds[i]), keep_every, acc)
+        _, rows = run_stretch(inputs, log, state, 0, False)
         if rows < n_rows:
             diverged[i] = True
             metrics[i, :] = np.nan
@@ -330,20 +322,7 @@ def simulate_batch(
     if threads is not None:
         set_num_threads(int(threads))
     try:
-        # The generators are made a chunk at a time: 6 Python objects per robot would
-        # otherwise dominate the memory of a large batch.
-        for lo in range(0, n, CHUNK):
-            hi = min(n, lo + CHUNK)
-            generators = List([noise_generators(int(s)) for s in seeds[lo:hi]])
-            run_batch(
-                *inputs,
-                generators,
-                *settings,
-                metrics[lo:hi],
-                diverged[lo:hi],
-                position_error[lo:hi],
-                nees[lo:hi],
-            )
+        run_batch(*inputs, seeds, *settings, metrics, diverged, position_error, nees)
     finally:
         set_num_threads(previous)
     t = np.arange(position_error.shape[1]) * k * inputs.sim.dt if k else None

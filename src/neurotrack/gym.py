@@ -246,14 +246,14 @@ class TrackingEnv(gymnasium.Env):
             update={"sim": self.scenario.sim.model_copy(update={"seed": run_seed})}
         )
         physics = build_plant(scenario) if PLANT.code(scenario.plant.kind) == PLANT_MUJOCO else None
-        inputs, draws = kernel_inputs(scenario, physics=physics)
+        inputs, noise = kernel_inputs(scenario, physics=physics)
         inputs = inputs._replace(gains=inputs.gains._replace(kind=PYTHON))
         log = np.full((inputs.sim.n_steps + 1, N_COLUMNS), np.nan)
-        state = initial_state(inputs, draws, 1, np.empty(0))
-        stopped, k = run_stretch(inputs, draws, log, state, 0, False)
+        state = initial_state(inputs, noise, 1, np.empty(0))
+        stopped, k = run_stretch(inputs, log, state, 0, False)
         # Step 0 is always an update, so the loop stops there before anything can go wrong.
         assert stopped and k == 0
-        self._run = _Run(scenario, physics, inputs, draws, log, state, k)
+        self._run = _Run(scenario, physics, inputs, log, state, k)
         self._done = False
         return self._observation(), {"t": 0.0, "seed": run_seed}
 
@@ -283,7 +283,7 @@ class TrackingEnv(gymnasium.Env):
             )
         run.state.command[:] = self._command(values)
         k0 = run.k
-        stopped, k = run_stretch(run.inputs, run.draws, run.log, run.state, k0, True)
+        stopped, k = run_stretch(run.inputs, run.log, run.state, k0, True)
         run.k = k
         # Rows k0 .. k-1 are the steps this action drove (applied torques of the log).
         rows = run.log[k0:k]
@@ -417,8 +417,8 @@ class TrackingEnv(gymnasium.Env):
 class _Run:
     """The loop's arguments and state of the current episode."""
 
-    def __init__(self, scenario, physics, inputs, draws, log, state, k):
-        self.scenario, self.physics, self.inputs, self.draws = scenario, physics, inputs, draws
+    def __init__(self, scenario, physics, inputs, log, state, k):
+        self.scenario, self.physics, self.inputs = scenario, physics, inputs
         self.log, self.state, self.k = log, state, k
 
 

@@ -140,7 +140,24 @@ from neurotrack.params import (
 )
 from neurotrack.plants.mujoco import mujoco_advance
 from neurotrack.reference import reference_state
-from neurotrack.sensors import SensorParams
+from neurotrack.rng import next_double, standard_normal
+from neurotrack.sensors import (
+    S_BIAS0,
+    S_BIAS_WALK,
+    S_INITIAL,
+    S_JITTER,
+    S_POSE,
+    S_POSE_FAULTS,
+    S_PROCESS,
+    S_TWIST,
+    S_TWIST_FAULTS,
+    S_WHEEL,
+    S_WHEEL_FAULTS,
+    S_WHEEL_PHASE,
+    SensorParams,
+    draw_normals,
+    draw_uniforms,
+)
 from neurotrack.wheel_sensors import (
     WHEEL_STATE,
     take_wheel_reading,
@@ -683,6 +700,8 @@ class LoopState(NamedTuple):
         Which rows the log keeps: row k goes to log row k // keep when k % keep == 0, every
         other row to the log's last row, a scratch row (1: every row, the full record;
         0: none, a log of one scratch row).
+    noise : ndarray of uint64, shape (len(STREAMS), 4)
+        The run's random streams (``neurotrack.sensors.seed_noise``), drawn as the run goes.
     """
 
     z: np.ndarray
@@ -710,17 +729,19 @@ class LoopState(NamedTuple):
     wheel: np.ndarray
     metrics: np.ndarray
     keep: int
+    noise: np.ndarray
 
 
 @njit(cache=True)
-def initial_state(inputs, draws, keep, metrics):
+def initial_state(inputs, noise, keep, metrics):
     """The loop's state at t = 0 (see :class:`LoopState`).
 
     Parameters
     ----------
     inputs : LoopInputs
-    draws : NoiseDraws
-        The run's random numbers (its initial-estimate stream is used here).
+    noise : ndarray of uint64, shape (len(STREAMS), 4)
+        The run's streams as seeded (``neurotrack.sensors.seed_noise``); not changed: the
+        state draws from its own copy, starting with the initial estimate's error.
     keep : int
         The rows the log keeps (:class:`LoopState`; 1 for the full record).
     metrics : ndarray, shape (N_ACCUMULATOR,) or (0,)
@@ -731,7 +752,15 @@ def initial_state(inputs, draws, keep, metrics):
     LoopState
     """
     est = inputs.est
-    pose_hat, twist_hat = initial_estimate(est, draws.initial)
+    noise = noise.copy()
+    initial = np.empty(5)
+    for i in range(5):
+        initial[i] = standard_normal(noise, S_INITIAL)
+    bias0 = standard_normal(noise, S_BIAS0)
+    phase = np.empty(2)
+    for i in range(2):
+        phase[i] = next_double(noise, S_WHEEL_PHASE)
+    pose_hat, twist_hat = initial_estimate(est, initial)
     twist_cov = est.twist_cov0.copy()
     z = np.empty(6)
     for i in range(6):
@@ -744,7 +773,7 @@ def initial_state(inputs, draws, keep, metrics):
         twist_cov = np.zeros((3, 3))
         twist_cov[:2, :2] = est.twist_cov0
         twist_cov[2, 2] = wheels.filter_bias0_var
-        wheels_start(wheel, z[3], z[4], draws.bias0[0], draws.wheel_phase, wheels)
+        wheels_start(wheel, z[3], z[4], bias0, phase, wheels)
     ts, ps = inputs.twist_sensor, inputs.pose_sensor
     delay = max(ts.latency + ts.jitter, ps.latency + ps.jitter)
     twist_buf, pose_buf, prior, taus, timing = new_buffers(
@@ -776,12 +805,13 @@ def initial_state(inputs, draws, keep, metrics):
         wheel,
         metrics,
         keep,
+        noise,
     )
 
 
 # nogil: runs on the MuJoCo plant, one model each, run side by side in threads.
 @njit(cache=True, nogil=True)
-def run_stretch(inputs, draws, log, state, k0, resume):
+def run_stretch(inputs, log, state, k0, resume):
     """The closed-loop time loop from step ``k0``; fills ``log`` row by row.
 
     Per step k: predict the filters from k-1 (KF with the torque the computer commanded,
@@ -801,8 +831,6 @@ def run_stretch(inputs, draws, log, state, k0, resume):
     ----------
     inputs : LoopInputs
         The run's configuration, initial state and plant.
-    draws : NoiseDraws
-        The run's random numbers, one row per step.
     log : ndarray, shape (R, N_COLUMNS)
         Output, columns as ``neurotrack.layout.COLUMNS``: the rows ``state.keep`` says (with
         keep = 1, R = n_steps + 1 and row k is t_k = k·dt).
@@ -841,12 +869,18 @@ def run_stretch(inputs, draws, log, state, k0, resume):
     # Arrays are taken out of the records once: reading an array field of a record inside
     # the loop costs a reference-count round trip per access.
     pose_q_input = est.pose_q_input
-    draw_twist, draw_twist_f = draws.twist, draws.twist_faults
-    draw_pose, draw_pose_f, draw_process = draws.pose, draws.pose_faults, draws.process
     wheels, wheel = inputs.wheels, state.wheel
     wheels_on = wheels.kind == ENCODERS_GYRO
-    draw_wheel, draw_walk = (draws.wheel, draws.wheel_faults), draws.bias_walk
-    jit_twist, jit_pose = draws.jitter[:, 0], draws.jitter[:, 1]
+    # The step's random numbers, drawn from the run's streams at each step (row 0): every
+    # stream gives one row a step, read or not, so that row k is the k-th row of
+    # ``neurotrack.sensors.draw_noise`` and a seed means the same noise as NumPy's.
+    noise = state.noise
+    jittered = twist_sensor.jitter > 0 or pose_sensor.jitter > 0
+    draw_process, draw_twist, draw_pose = np.empty((1, 2)), np.empty((1, 2)), np.empty((1, 3))
+    draw_twist_f, draw_pose_f, jitters = np.empty((1, 4)), np.empty((1, 5)), np.empty((1, 2))
+    draw_wheel = (np.empty((1, 3)), np.empty((1, 5)))
+    draw_walk = np.empty((1, 1))
+    jit_twist, jit_pose = jitters[:, 0], jitters[:, 1]
     p_qpos, p_qvel, p_ctrl, p_xfrc = plant.qpos, plant.qvel, plant.ctrl, plant.xfrc
     v_axis, w_axis, gain, v_floor = (
         schedule.v_axis,
@@ -918,6 +952,12 @@ def run_stretch(inputs, draws, log, state, k0, resume):
         else:
             for i in range(5):
                 truth[0, i] = z[i]
+            draw_normals(noise, S_TWIST, draw_twist)
+            draw_normals(noise, S_POSE, draw_pose)
+            draw_uniforms(noise, S_TWIST_FAULTS, draw_twist_f)
+            draw_uniforms(noise, S_POSE_FAULTS, draw_pose_f)
+            if jittered:
+                draw_uniforms(noise, S_JITTER, jitters)
             if filtering and k > 0:
                 repairs = predict_filters(
                     est,
@@ -942,16 +982,19 @@ def run_stretch(inputs, draws, log, state, k0, resume):
                 # The true wheel angles and gyro bias move on to k; the encoders and the
                 # gyro are read at the twist sensor's steps.
                 if k > 0:
-                    wheels_advance(wheel, z[3], z[4], dt, draw_walk[k - 1, 0], wheels)
+                    draw_normals(noise, S_BIAS_WALK, draw_walk)
+                    wheels_advance(wheel, z[3], z[4], dt, draw_walk[0, 0], wheels)
+                draw_normals(noise, S_WHEEL, draw_wheel[0])
+                draw_uniforms(noise, S_WHEEL_FAULTS, draw_wheel[1])
                 take_wheel_reading(
                     twist_buf, k, twist_sensor, wheels, wheel, z[4], draw_wheel, est.kf_b, tau, dt,
-                    jit_twist,
+                    jit_twist, 0,
                 )  # fmt: skip
             else:
                 take_reading(
-                    twist_buf, k, twist_sensor, truth, 3, draw_twist, draw_twist_f, jit_twist
+                    twist_buf, k, twist_sensor, truth, 3, draw_twist, draw_twist_f, jit_twist, 0
                 )
-            take_reading(pose_buf, k, pose_sensor, truth, 0, draw_pose, draw_pose_f, jit_pose)
+            take_reading(pose_buf, k, pose_sensor, truth, 0, draw_pose, draw_pose_f, jit_pose, 0)
             (
                 got_twist,
                 got_pose,
@@ -1106,8 +1149,9 @@ def run_stretch(inputs, draws, log, state, k0, resume):
         if k == n:
             break
         # Plant step with the applied torque and the step's process noise held.
-        a_v = accel_std[0] * draw_process[k, 0]
-        a_w = accel_std[1] * draw_process[k, 1]
+        draw_normals(noise, S_PROCESS, draw_process)
+        a_v = accel_std[0] * draw_process[0, 0]
+        a_w = accel_std[1] * draw_process[0, 1]
         if physics:
             x, y, th, v, w = mujoco_advance(
                 plant, p_qpos, p_qvel, p_ctrl, p_xfrc, t, dt, app_r, app_l, a_v, a_w, robot, dist
@@ -1152,7 +1196,7 @@ def _store(sz, z, law, carried, hold, held):
 
 
 @njit(cache=True, nogil=True)
-def run_loop(inputs, draws, log):
+def run_loop(inputs, noise, log):
     """A whole run of a compiled law in one call: :func:`run_stretch` from t = 0.
 
     Parameters
@@ -1170,6 +1214,6 @@ def run_loop(inputs, draws, log):
         Rows written: ``n_steps + 1``, or fewer if the state became non-finite; 0 for a
         Python controller, which this loop cannot call (use ``neurotrack.simulate``).
     """
-    state = initial_state(inputs, draws, 1, np.empty(0))
-    stopped, k = run_stretch(inputs, draws, log, state, 0, False)
+    state = initial_state(inputs, noise, 1, np.empty(0))
+    stopped, k = run_stretch(inputs, log, state, 0, False)
     return 0 if stopped else k

@@ -48,7 +48,13 @@ from neurotrack.params import (
 )
 from neurotrack.plants.mujoco import chassis_state
 from neurotrack.reference import reference_from_config, reference_state
-from neurotrack.sensors import SensorParams, draw_noise, noise_generators
+from neurotrack.sensors import (
+    NoiseDraws,
+    SensorParams,
+    draw_noise,
+    noise_generators,
+    seed_noise,
+)
 from neurotrack.wheel_sensors import WheelSensor, wheels_off
 
 VARIANCE_FLOOR = 1e-12
@@ -365,7 +371,7 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
     ----------
     scenario : neurotrack.scenario.Scenario
     draw : bool
-        Draw the run's random numbers from ``sim.seed`` (a batch draws its own per robot
+        Seed the run's random streams from ``sim.seed`` (a batch seeds its own per robot
         inside the compiled loop; the slot is then ``None``).
     physics : neurotrack.plants.mujoco.PhysicsPlant, optional
         The built MuJoCo robot, needed when ``plant.kind = "mujoco"``.  The caller holds
@@ -374,8 +380,8 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
     Returns
     -------
     tuple
-        The arguments of :func:`neurotrack.loop.run_loop` but the log: (LoopInputs,
-        NoiseDraws or None).
+        The arguments of :func:`neurotrack.loop.run_loop` but the log: (LoopInputs, the
+        run's streams (``neurotrack.sensors.seed_noise``) or None).
 
     Raises
     ------
@@ -438,16 +444,7 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
         float(sm.dt), int(scenario.n_steps), MODE.code(sm.mode), INTEGRATOR.code(sm.integrator)
     )
     est, twist, pose, accel, wheels = estimator_inputs(scenario, robot)
-    draws = (
-        draw_noise(
-            noise_generators(int(sm.seed)),
-            sim.n_steps + 1,
-            jittered(twist, pose),
-            wheels.kind == ENCODERS_GYRO,
-        )
-        if draw
-        else None
-    )
+    noise = seed_noise(int(sm.seed)) if draw else None
     pose0, twist0 = scenario.initial.pose, scenario.initial.twist
     if PLANT.code(scenario.plant.kind) == PLANT_MUJOCO:
         if physics is None:
@@ -486,4 +483,23 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
         schedule,
         wheels,
     )
-    return inputs, draws
+    return inputs, noise
+
+
+def reference_draws(scenario) -> NoiseDraws:
+    """The random numbers of a run of ``scenario``, drawn by NumPy's generators, one row
+    per step (:func:`neurotrack.sensors.draw_noise`): the numbers the loop draws step by
+    step from its own streams, for a test or a loop outside this package to rebuild a run
+    from.
+    """
+    # The sensors' records do not depend on the plant.
+    ideal = scenario.model_copy(
+        update={"plant": scenario.plant.model_copy(update={"kind": "ideal"})}
+    )
+    inputs, _ = kernel_inputs(ideal, draw=False)
+    return draw_noise(
+        noise_generators(int(scenario.sim.seed)),
+        inputs.sim.n_steps + 1,
+        jittered(inputs.twist_sensor, inputs.pose_sensor),
+        inputs.wheels.kind == ENCODERS_GYRO,
+    )

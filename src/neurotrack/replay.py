@@ -34,7 +34,7 @@ from neurotrack.control.tracking_error import tracking_error
 from neurotrack.errors import InputError
 from neurotrack.layout import COLUMNS
 from neurotrack.loop import initial_estimate, pose_nees, twist_nees
-from neurotrack.lowering import kernel_inputs
+from neurotrack.lowering import kernel_inputs, reference_draws
 from neurotrack.reference import reference_state
 from neurotrack.result import Result
 from neurotrack.scenario import Scenario, validate_scenario
@@ -120,8 +120,8 @@ def drawn_initial_estimate(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     ideal = scenario.model_copy(
         update={"plant": scenario.plant.model_copy(update={"kind": "ideal"})}
     )
-    inputs, draws = kernel_inputs(ideal)
-    pose0, twist0 = initial_estimate(inputs.est, draws.initial)
+    inputs, _ = kernel_inputs(ideal, draw=False)
+    pose0, twist0 = initial_estimate(inputs.est, reference_draws(ideal).initial)
     return np.asarray(pose0, dtype=float), np.asarray(twist0, dtype=float)
 
 

@@ -5,11 +5,15 @@ Two sensors: a velocity sensor (encoders / IMU) reading z = [v, ω] and a pose s
 outliers and latency.  Plant process noise is a random acceleration [a_v, a_ω] drawn
 each step and held over it.
 
-Randomness: every noise source draws from its own ``numpy.random.Generator``, seeded by
-``SeedSequence(seed, spawn_key=(source, part))`` with a fixed key per source, so adding,
-removing or re-tuning one sensor never changes another's draws, and the draws do not
-depend on how many robots or threads run.  All draws are made before the compiled loop
-runs and handed to it as arrays, one row per step.
+Randomness: every noise source draws from its own stream, NumPy's PCG64 seeded by
+``SeedSequence(seed, spawn_key=(source, part))`` with a fixed key per source (:data:`STREAMS`),
+so adding, removing or re-tuning one sensor never changes another's draws, and the draws do
+not depend on how many robots or threads run.  The compiled loop seeds the streams itself
+(:func:`seed_noise`, ``neurotrack.rng``) and draws each step's numbers as it takes the step
+(:func:`draw_normals`, :func:`draw_uniforms`): no Python object and no array of draws per
+run.  :func:`draw_noise` draws the same numbers with NumPy's ``Generator`` objects
+(:func:`noise_generators`), one row per step: the definition the loop's draws are tested
+against, and the draws a test or a FilterPy loop rebuilds a run from.
 """
 
 from __future__ import annotations
@@ -20,10 +24,39 @@ import numpy as np
 from numba import njit
 
 from neurotrack.control.tracking_error import wrap_angle
+from neurotrack.rng import next_double, seed_streams, standard_normal
 
 PROCESS, TWIST, POSE, INITIAL, JITTER, WHEELS = 0, 1, 2, 3, 4, 5
 """Fixed stream keys of the noise sources (WHEELS: the encoders + gyro sensor,
 ``neurotrack.wheel_sensors``)."""
+
+STREAMS = np.array(
+    [
+        [PROCESS, 0],
+        [TWIST, 0],
+        [POSE, 0],
+        [TWIST, 1],
+        [POSE, 1],
+        [INITIAL, 0],
+        [JITTER, 0],
+        [WHEELS, 0],
+        [WHEELS, 1],
+        [WHEELS, 2],
+        [WHEELS, 3],
+        [WHEELS, 4],
+    ],
+    dtype=np.int64,
+)
+"""The (source, part) spawn key of each stream of a run, in the order of the ``S_…`` rows
+and of :func:`noise_generators`."""
+
+(
+    S_PROCESS, S_TWIST, S_POSE, S_TWIST_FAULTS, S_POSE_FAULTS, S_INITIAL, S_JITTER,
+    S_WHEEL, S_WHEEL_FAULTS, S_BIAS_WALK, S_BIAS0, S_WHEEL_PHASE,
+) = range(12)  # fmt: skip
+"""Rows of a run's stream states (:func:`seed_noise`): process accelerations, twist noise,
+pose noise, twist faults, pose faults, initial-estimate error, latency jitter, wheel noise,
+wheel faults, gyro bias walk, initial gyro bias, encoder phases."""
 
 
 class SensorParams(NamedTuple):
@@ -66,7 +99,8 @@ class SensorParams(NamedTuple):
 
 
 class NoiseDraws(NamedTuple):
-    """Pre-drawn randomness of one run, one row per step k = 0 … n_steps.
+    """The randomness of one run drawn by NumPy, one row per step k = 0 … n_steps: the
+    numbers the compiled loop draws step by step from the same streams.
 
     Attributes
     ----------
@@ -110,10 +144,6 @@ class NoiseDraws(NamedTuple):
     wheel_phase: np.ndarray
 
 
-def _generator(seed: int, source: int, part: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(source, part)))
-
-
 def noise_generators(seed: int) -> tuple:
     """The run's random generators, one per noise source, from the scenario's one seed.
 
@@ -122,30 +152,57 @@ def noise_generators(seed: int) -> tuple:
     tuple of numpy.random.Generator
         (process, twist noise, pose noise, twist faults, pose faults, initial estimate,
         latency jitter, wheel noise, wheel faults, gyro bias walk, initial gyro bias,
-        encoder phases), seeded by ``SeedSequence(seed, spawn_key=(source, part))``.
+        encoder phases), seeded by ``SeedSequence(seed, spawn_key=(source, part))`` with the
+        keys of :data:`STREAMS`.
     """
-    return (
-        _generator(seed, PROCESS, 0),
-        _generator(seed, TWIST, 0),
-        _generator(seed, POSE, 0),
-        _generator(seed, TWIST, 1),
-        _generator(seed, POSE, 1),
-        _generator(seed, INITIAL, 0),
-        _generator(seed, JITTER, 0),
-        _generator(seed, WHEELS, 0),
-        _generator(seed, WHEELS, 1),
-        _generator(seed, WHEELS, 2),
-        _generator(seed, WHEELS, 3),
-        _generator(seed, WHEELS, 4),
+    return tuple(
+        np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(a), int(b))))
+        for a, b in STREAMS
     )
 
 
 @njit(cache=True)
-def draw_noise(generators, n_rows, jitter=False, wheels=False):
-    """Draw every random number of a run, inside compiled code.
+def seed_noise(seed):
+    """A run's streams, seeded in compiled code from its seed.
 
-    numba's ``Generator`` methods give the same numbers as NumPy's, so a batch of robots
-    drawing here in parallel gets, robot by robot, exactly the draws of a single run.
+    Parameters
+    ----------
+    seed : int
+        ``sim.seed``, 0 <= seed < 2**62.
+
+    Returns
+    -------
+    ndarray of uint64, shape (len(STREAMS), 4)
+        Row s is the PCG64 state of ``noise_generators(seed)[s]`` (``neurotrack.rng``); the
+        draws advance it in place.
+    """
+    states = np.empty((STREAMS.shape[0], 4), dtype=np.uint64)
+    seed_streams(seed, STREAMS, states)
+    return states
+
+
+@njit(cache=True, inline="always")
+def draw_normals(states, s, out):
+    """Fill row 0 of ``out`` (shape (1, d)) with the next d standard normals of stream s:
+    a step's row of ``Generator.standard_normal((T, d))``."""
+    for i in range(out.shape[1]):
+        out[0, i] = standard_normal(states, s)
+
+
+@njit(cache=True, inline="always")
+def draw_uniforms(states, s, out):
+    """Fill row 0 of ``out`` (shape (1, d)) with the next d uniform [0, 1) draws of stream
+    s: a step's row of ``Generator.random((T, d))``."""
+    for i in range(out.shape[1]):
+        out[0, i] = next_double(states, s)
+
+
+@njit(cache=True)
+def draw_noise(generators, n_rows, jitter=False, wheels=False):
+    """Draw every random number of a run with NumPy's generators, one row per step.
+
+    The reference the loop's own draws (:func:`seed_noise`) are tested against, and the
+    draws a test or the FilterPy benchmark loop rebuilds a run from.
 
     Parameters
     ----------

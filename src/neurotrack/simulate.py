@@ -119,14 +119,14 @@ def controller_for(scenario) -> Controller:
     return controller
 
 
-def run_controlled(scenario, inputs, draws, log, controller: Controller) -> int:
+def run_controlled(scenario, inputs, noise, log, controller: Controller) -> int:
     """Run the loop in stretches, asking ``controller`` for the command at each update.
 
     Parameters
     ----------
     scenario : neurotrack.scenario.Scenario
         Given to ``controller.reset``.
-    inputs, draws, log
+    inputs, noise, log
         As for :func:`neurotrack.loop.run_loop`; ``inputs.gains.kind`` is a Python kind.
     controller : Controller
 
@@ -141,9 +141,9 @@ def run_controlled(scenario, inputs, draws, log, controller: Controller) -> int:
         The controller returned something other than four finite numbers.
     """
     controller.reset(scenario)
-    state = initial_state(inputs, draws, 1, np.empty(0))
+    state = initial_state(inputs, noise, 1, np.empty(0))
     dt = inputs.sim.dt
-    stopped, k = run_stretch(inputs, draws, log, state, 0, False)
+    stopped, k = run_stretch(inputs, log, state, 0, False)
     while stopped:
         p = state.pause
         t = k * dt
@@ -162,7 +162,7 @@ def run_controlled(scenario, inputs, draws, log, controller: Controller) -> int:
                 "finite numbers (v, omega, v_dot, omega_dot)"
             )
         state.command[:] = values
-        stopped, k = run_stretch(inputs, draws, log, state, k, True)
+        stopped, k = run_stretch(inputs, log, state, k, True)
     return k
 
 
@@ -198,7 +198,7 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     physics = None
     if PLANT.code(scenario.plant.kind) == PLANT_MUJOCO:
         physics = build_plant(scenario)
-    inputs, draws = kernel_inputs(scenario, physics=physics)
+    inputs, noise = kernel_inputs(scenario, physics=physics)
     dt, n_rows = inputs.sim.dt, inputs.sim.n_steps + 1
     log = np.full((n_rows, N_COLUMNS), np.nan)
     if controller is not None:
@@ -211,9 +211,9 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     elif is_external(inputs.gains.kind):
         controller = controller_for(scenario)
     if controller is not None:
-        rows = run_controlled(scenario, inputs, draws, log, controller)
+        rows = run_controlled(scenario, inputs, noise, log, controller)
     else:
-        rows = run_loop(inputs, draws, log)
+        rows = run_loop(inputs, noise, log)
     if physics is not None and physics.unstable():
         raise SimulationError(
             "the MuJoCo simulation became unstable (non-finite acceleration); try a larger "

@@ -182,7 +182,7 @@ def wheel_faults(sensor, faults, j, z):
 
 
 @njit(cache=True)
-def take_wheel_reading(buf, k, params, sensor, state, w, draws, b, tau, dt, jitter):
+def take_wheel_reading(buf, k, params, sensor, state, w, draws, b, tau, dt, jitter, j):
     """Take the wheel reading of step k, if one is due, and put it in the twist buffer.
 
     The counterpart of ``neurotrack.estimation.timing.take_reading`` for this sensor: the
@@ -204,13 +204,15 @@ def take_wheel_reading(buf, k, params, sensor, state, w, draws, b, tau, dt, jitt
     w : float
         True ω at k, rad/s.
     draws : tuple of ndarray
-        (normal (T, 3), faults (T, 5)) of ``neurotrack.sensors.NoiseDraws``.
+        (normal (R, 3), faults (R, 5)) of ``neurotrack.sensors.NoiseDraws``.
     b, tau : ndarray
         The KF's B Δt (2, 2) and the torques over the step before k, N·m.
     dt : float
         Step, s.
-    jitter : ndarray, shape (T,) or (0,)
-        Uniform [0, 1) draws by stamp for the latency jitter.
+    jitter : ndarray, shape (R,) or (0,)
+        Uniform [0, 1) draws for the latency jitter.
+    j : int
+        The row of the draws for this reading (as for ``timing.take_reading``).
 
     Returns
     -------
@@ -223,10 +225,10 @@ def take_wheel_reading(buf, k, params, sensor, state, w, draws, b, tau, dt, jitt
     row = buf[k % buf.shape[0]]
     row[B_STATE] = EMPTY
     z = row[B_VALUE : B_VALUE + 3]
-    if not wheels_read(state, w, (normal[k, 0], normal[k, 1]), normal[k, 2], k == 0, sensor, z):
+    if not wheels_read(state, w, (normal[j, 0], normal[j, 1]), normal[j, 2], k == 0, sensor, z):
         return False
     encoder_to_end(z, b, tau, dt, sensor.read_time, sensor.radius, sensor.half_track, z)
-    if not wheel_faults(sensor, faults, k, z):
+    if not wheel_faults(sensor, faults, j, z):
         return False
-    send(row, k, params, jitter)
+    send(row, k, params, jitter, j)
     return True

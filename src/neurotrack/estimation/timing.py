@@ -122,7 +122,7 @@ def new_buffers(max_delay, history, lag_handling, n_twist):
 
 
 @njit(cache=True)
-def take_reading(buf, k, params, truth, col, normal, faults, jitter):
+def take_reading(buf, k, params, truth, col, normal, faults, jitter, j):
     """Take the reading of step k, if one is due, and put it in the buffer to arrive later.
 
     Parameters
@@ -136,10 +136,13 @@ def take_reading(buf, k, params, truth, col, normal, faults, jitter):
         The true (x, y, θ, v, ω) at k.
     col : int
         First column of ``truth`` the sensor reads (0: pose, 3: twist).
-    normal, faults : ndarray
-        The sensor's noise and fault draws by stamp (``neurotrack.sensors.NoiseDraws``).
-    jitter : ndarray, shape (T,) or (0,)
-        Uniform [0, 1) draws by stamp for the latency jitter (empty without jitter).
+    normal, faults : ndarray, shapes (R, d), (R, 2 + d)
+        The sensor's noise and fault draws (``neurotrack.sensors.NoiseDraws``).
+    jitter : ndarray, shape (R,) or (0,)
+        Uniform [0, 1) draws for the latency jitter (empty without jitter).
+    j : int
+        The row of the draws for this reading: the loop's step draws (row 0), or a run's
+        draws by stamp (k).
 
     Returns
     -------
@@ -151,19 +154,19 @@ def take_reading(buf, k, params, truth, col, normal, faults, jitter):
     row = buf[k % buf.shape[0]]
     row[B_STATE] = EMPTY
     d = 3 if col == 0 else 2
-    if not sensor_reading(truth, 0, col, params, normal, faults, k, row[B_VALUE : B_VALUE + d]):
+    if not sensor_reading(truth, 0, col, params, normal, faults, j, row[B_VALUE : B_VALUE + d]):
         return False
-    send(row, k, params, jitter)
+    send(row, k, params, jitter, j)
     return True
 
 
 @njit(cache=True, inline="always")
-def send(row, k, params, jitter):
+def send(row, k, params, jitter, j):
     """Put the reading of stamp k in ``row`` on its way: its arrival step is k + latency +
-    its jitter (uniform on {0, …, ``params.jitter``} from the draw ``jitter[k]``)."""
+    its jitter (uniform on {0, …, ``params.jitter``} from the draw ``jitter[j]``)."""
     delay = params.latency
     if params.jitter > 0:
-        delay += math.floor(jitter[k] * (params.jitter + 1))
+        delay += math.floor(jitter[j] * (params.jitter + 1))
     row[B_STAMP] = k
     row[B_ARRIVAL] = k + delay
     row[B_STATE] = PENDING

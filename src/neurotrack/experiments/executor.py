@@ -46,11 +46,6 @@ MEMORY_FRACTION = 0.75
 """Share of this machine's memory (:func:`machine_memory`) a Monte Carlo or a sweep may be
 estimated to need before it is refused; ``--max-memory`` sets another limit."""
 
-NOISE_COLUMNS = 16
-"""Random numbers drawn per step for one robot (:func:`neurotrack.sensors.draw_noise`);
-latency jitter draws 2 more and the encoders + gyro sensor 9 more, which the estimate
-leaves out."""
-
 
 def _scenario_from_toml(text: str) -> Scenario:
     with warnings.catch_warnings():
@@ -187,9 +182,11 @@ def machine_memory() -> int | None:
 
 
 def robot_bytes(n_steps: int) -> int:
-    """Memory of one robot being simulated, bytes: its log and its noise draws (one row of
-    :data:`neurotrack.layout.N_COLUMNS` and :data:`NOISE_COLUMNS` float64 per step)."""
-    return (int(n_steps) + 1) * (N_COLUMNS + NOISE_COLUMNS) * 8
+    """Memory of one robot being simulated at most, bytes: a full log (one row of
+    :data:`neurotrack.layout.N_COLUMNS` float64 per step), what a run on the MuJoCo plant or
+    with a Python controller keeps (a compiled batch robot keeps only its kept rows; its
+    random numbers are drawn step by step)."""
+    return (int(n_steps) + 1) * N_COLUMNS * 8
 
 
 def concurrent_robots(workers: int | None, threads: int | None, n_robots: int, chunk: int) -> int:
