@@ -12,12 +12,11 @@ filters fuse those that arrive (``neurotrack.estimation.timing``, whose function
 (:func:`compiled_law`, reference through saturation), :func:`_judge` and :func:`_log_row`
 record the step, the plant steps and :func:`_next_state` steps the neuron.  The step
 functions of the controller and the log are ``inline="always"`` and take scalars and
-tuples of scalars: numba copies every array (or record holding arrays) handed to an
-inlined function with a reference-count round trip, which its pruner cannot remove from a
-loop body this large.  The filter steps (``predict_filters``, ``receive``) are not inlined;
-their inner steps are inlined into them.  Each array (also inside a record such as the
-``Estimator``) handed across a call boundary costs a reference-count round trip: this is
-what makes the loop of this release slower than the previous one (``benchmarks/README.md``).
+tuples of scalars.  The filter steps (``predict_filters``, ``receive``) are not inlined;
+their inner steps are inlined into them.  numba counts the references of each array handed
+to a function (also inside a record such as the ``Estimator``), an atomic round trip each,
+so :func:`run_stretch` first lends itself its inputs, state and log
+(``neurotrack.lend``): the same data with no reference counted.
 
 The plant step is the ideal model integrated here, or a MuJoCo robot stepped from inside
 the same loop (``neurotrack.plants.mujoco``).
@@ -112,6 +111,7 @@ from neurotrack.layout import (
     C_ZX,
     C_ZY,
 )
+from neurotrack.lend import lend
 from neurotrack.metrics import metrics_add
 from neurotrack.model import dynamics_rhs, saturate_torques, unicycle_rates
 from neurotrack.params import (
@@ -702,6 +702,12 @@ class LoopState(NamedTuple):
         0: none, a log of one scratch row).
     noise : ndarray of uint64, shape (len(STREAMS), 4)
         The run's random streams (``neurotrack.sensors.seed_noise``), drawn as the run goes.
+    scratch : tuple of ndarray
+        Work space of a step: the filters' (pose (3,), covariance (3, 3), sigma points
+        (7, 3) twice, (5, 3, 3)), then the step's draws (process (1, 2), twist (1, 2), pose
+        (1, 3), twist faults (1, 4), pose faults (1, 5), jitter (1, 2), wheels (1, 3), wheel
+        faults (1, 5), bias walk (1, 1)).  Held here, not allocated by :func:`run_stretch`,
+        so that the loop can lend it (``neurotrack.lend``).
     """
 
     z: np.ndarray
@@ -730,6 +736,7 @@ class LoopState(NamedTuple):
     metrics: np.ndarray
     keep: int
     noise: np.ndarray
+    scratch: tuple
 
 
 @njit(cache=True)
@@ -806,6 +813,22 @@ def initial_state(inputs, noise, keep, metrics):
         metrics,
         keep,
         noise,
+        (
+            np.empty(3),
+            np.empty((3, 3)),
+            np.empty((7, 3)),
+            np.empty((7, 3)),
+            np.empty((5, 3, 3)),
+            np.empty((1, 2)),
+            np.empty((1, 2)),
+            np.empty((1, 3)),
+            np.empty((1, 4)),
+            np.empty((1, 5)),
+            np.empty((1, 2)),
+            np.empty((1, 3)),
+            np.empty((1, 5)),
+            np.empty((1, 1)),
+        ),
     )
 
 
@@ -847,6 +870,9 @@ def run_stretch(inputs, log, state, k0, resume):
         (stopped for a Python controller's command, step it stopped at) or (False, rows
         written: ``n_steps + 1``, or fewer if the state became non-finite).
     """
+    # Borrowed views of everything the caller holds: the filter steps are handed some 60
+    # arrays a step, each a reference-count round trip otherwise (``neurotrack.lend``).
+    inputs, log, state = lend(inputs), lend(log), lend(state)
     robot, gains, ref, dist, sim, est = (
         inputs.robot,
         inputs.gains,
@@ -876,10 +902,9 @@ def run_stretch(inputs, log, state, k0, resume):
     # ``neurotrack.sensors.draw_noise`` and a seed means the same noise as NumPy's.
     noise = state.noise
     jittered = twist_sensor.jitter > 0 or pose_sensor.jitter > 0
-    draw_process, draw_twist, draw_pose = np.empty((1, 2)), np.empty((1, 2)), np.empty((1, 3))
-    draw_twist_f, draw_pose_f, jitters = np.empty((1, 4)), np.empty((1, 5)), np.empty((1, 2))
-    draw_wheel = (np.empty((1, 3)), np.empty((1, 5)))
-    draw_walk = np.empty((1, 1))
+    pose_new, pose_cov_new, sig, sig_f, work3 = state.scratch[:5]
+    draw_process, draw_twist, draw_pose, draw_twist_f, draw_pose_f = state.scratch[5:10]
+    jitters, draw_wheel, draw_walk = state.scratch[10], state.scratch[11:13], state.scratch[13]
     jit_twist, jit_pose = jitters[:, 0], jitters[:, 1]
     p_qpos, p_qvel, p_ctrl, p_xfrc = plant.qpos, plant.qvel, plant.ctrl, plant.xfrc
     v_axis, w_axis, gain, v_floor = (
@@ -916,12 +941,6 @@ def run_stretch(inputs, log, state, k0, resume):
     online = acc.shape[0] > 0
     scratch = log.shape[0] - 1
     adaptive_q = pose_q_input[0] > 0.0 or pose_q_input[1] > 0.0
-    # Scratch space of the filters, allocated once per stretch.
-    pose_new = np.empty(3)
-    pose_cov_new = np.empty((3, 3))
-    sig = np.empty((7, 3))
-    sig_f = np.empty((7, 3))
-    work3 = np.empty((5, 3, 3))
     work = (pose_new, pose_cov_new, sig, sig_f, work3)
     sz = state.z
     z = (sz[0], sz[1], sz[2], sz[3], sz[4], sz[5])
