@@ -26,7 +26,7 @@ import numpy as np
 from bench_core import cpu_model
 from filterpy_loop import filterpy_loop
 
-from neurotrack import load_scenario
+from neurotrack import load_scenario, simulate
 from neurotrack.batch import simulate_batch
 from neurotrack.layout import N_COLUMNS
 from neurotrack.loop import run_loop
@@ -51,6 +51,21 @@ def single_rate(steps: int) -> float:
     t0 = time.perf_counter()
     run_loop(*args, log)
     return args[0].sim.n_steps / (time.perf_counter() - t0)
+
+
+def simulate_rate(repeats: int = 5) -> float:
+    """Steps per second of ``simulate()`` on the 30 s report preset, best of ``repeats``: the
+    whole call (validation, lowering, the loop, the record)."""
+    s = load_scenario("report")
+    simulate(s)
+    best = min(_timed(lambda: simulate(s)) for _ in range(repeats))
+    return s.n_steps / best
+
+
+def _timed(call) -> float:
+    t0 = time.perf_counter()
+    call()
+    return time.perf_counter() - t0
 
 
 def batch_time(n: int, steps: int) -> float:
@@ -109,6 +124,7 @@ def main() -> None:
         return
     fp = filterpy_rate(2000)
     one = single_rate(200_000)
+    whole = simulate_rate()
     t = batch_time(10_000, args.steps)
     many = 10_000 * args.steps / t
     print(
@@ -116,9 +132,11 @@ def main() -> None:
         f"{'vs FilterPy':>12}"
     )
     print(f"{'FilterPy objects in a Python loop, 1 robot':<54}{fp:>14.3e}{1:>11.0f}x")
-    print(f"{'neurotrack, 1 robot':<54}{one:>14.3e}{one / fp:>11.0f}x")
+    print(f"{'neurotrack, 1 robot (run_loop, 2000 s)':<54}{one:>14.3e}{one / fp:>11.0f}x")
+    label = "neurotrack, 1 robot (simulate(), report 30 s)"
+    print(f"{label:<54}{whole:>14.3e}{whole / fp:>11.0f}x")
     print(f"{'neurotrack, 10^4 robots (prange)':<54}{many:>14.3e}{many / fp:>11.0f}x")
-    print("targets: 1 robot >= 2e6 (>= 1000x FilterPy); 10^4 robots >= 5e6 (>= 2500x)")
+    print("targets (issue 16): simulate() >= 2e6; 10^4 robots >= 1e7 (about 4500x FilterPy)")
     sizes = [n for n in (1, 10, 100, 1_000, 10_000, 100_000) if n <= args.max_n]
     walls = []
     print(f"\n{'N robots':>10}{'wall (s)':>12}{'robot-steps/s':>16}   ({args.steps} steps each)")
