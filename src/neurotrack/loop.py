@@ -12,11 +12,11 @@ filters fuse those that arrive (``neurotrack.estimation.timing``, whose function
 (:func:`compiled_law`, reference through saturation), :func:`_judge` and :func:`_log_row`
 record the step, the plant steps and :func:`_next_state` steps the neuron.  The step
 functions of the controller and the log are ``inline="always"`` and take scalars and
-tuples of scalars.  The filter steps (``predict_filters``, ``receive``) are not inlined;
-their inner steps are inlined into them.  numba counts the references of each array handed
-to a function (also inside a record such as the ``Estimator``), an atomic round trip each,
-so :func:`run_stretch` first lends itself its inputs, state and log
-(``neurotrack.lend``): the same data with no reference counted.
+tuples of scalars; so are the filter steps (``predict_filters``, ``receive``), whose
+rare replay (``refilter``) is an ordinary call.  numba counts the references of each array
+handed to a function or an inlined one (also inside a record such as the ``Estimator``), an
+atomic round trip each, so :func:`run_stretch` first lends itself its inputs, state and
+log (``neurotrack.lend``): the same data with no reference counted.
 
 The plant step is the ideal model integrated here, or a MuJoCo robot stepped from inside
 the same loop (``neurotrack.plants.mujoco``).

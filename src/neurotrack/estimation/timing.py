@@ -121,7 +121,7 @@ def new_buffers(max_delay, history, lag_handling, n_twist):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take_reading(buf, k, params, truth, col, normal, faults, jitter, j):
     """Take the reading of step k, if one is due, and put it in the buffer to arrive later.
 
@@ -204,7 +204,7 @@ def arrivals(buf, k, period, max_delay, stamps):
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def predict_filters(
     est, dt, use_kf, ukf, adaptive_q, pose_hat, pose_cov, twist_hat, twist_cov, q_pose, tau, work
 ):
@@ -630,7 +630,7 @@ def _note_arrivals(buf, k, n, stamps, latest, lag, history, out):
     return first, late, disorder, old
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def receive(
     k,
     lag,
