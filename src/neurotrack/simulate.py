@@ -200,7 +200,8 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
         physics = build_plant(scenario)
     inputs, noise = kernel_inputs(scenario, physics=physics)
     dt, n_rows = inputs.sim.dt, inputs.sim.n_steps + 1
-    log = np.full((n_rows, N_COLUMNS), np.nan)
+    # Every row is written, or the run raises: nothing needs filling first.
+    log = np.empty((n_rows, N_COLUMNS))
     if controller is not None:
         if scenario.sim.mode != "dynamic":
             raise InputError(
