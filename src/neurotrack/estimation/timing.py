@@ -310,17 +310,8 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force):
     tuple
         (NIS (NaN without a KF), accepted by the gate, fused through a reset).
     """
-    model = est.wheel_filter
-    if model[WF_KIND] == ENCODERS_GYRO:
-        nis, ok = fuse_wheels(model, use_kf, twist_hat, twist_cov, reading, model[WF_GATE])
-        if ok or not force:
-            return nis, ok, False
-        for i in range(2):
-            for j in range(2):
-                twist_cov[i, j] += est.twist_cov0[i, j]
-        twist_cov[2, 2] += model[WF_BIAS0_VAR]
-        fuse_wheels(model, use_kf, twist_hat, twist_cov, reading, math.inf)
-        return nis, False, True
+    if est.wheel_filter[WF_KIND] == ENCODERS_GYRO:
+        return _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force)
     if not use_kf:
         twist_hat[0] = reading[0]
         twist_hat[1] = reading[1]
@@ -330,11 +321,36 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force):
     )
     if ok or not force:
         return nis, ok, False
+    _force_twist(est, twist_hat, twist_cov, reading)
+    return nis, False, True
+
+
+# The rare paths of the fusions (the encoders + gyro sensor, a gate reset) are ordinary
+# functions, compiled once: the fusions are inlined (numba IR inlining) into the loop and
+# into the replay, and each inlined copy is typed, lowered and optimised again.
+@njit(cache=True)
+def _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force):
+    """:func:`fuse_twist` with the encoders + gyro sensor (same arguments and result)."""
+    model = est.wheel_filter
+    nis, ok = fuse_wheels(model, use_kf, twist_hat, twist_cov, reading, model[WF_GATE])
+    if ok or not force:
+        return nis, ok, False
+    for i in range(2):
+        for j in range(2):
+            twist_cov[i, j] += est.twist_cov0[i, j]
+    twist_cov[2, 2] += model[WF_BIAS0_VAR]
+    fuse_wheels(model, use_kf, twist_hat, twist_cov, reading, math.inf)
+    return nis, False, True
+
+
+@njit(cache=True)
+def _force_twist(est, twist_hat, twist_cov, reading):
+    """A gate reset of the [v, ω] KF: its covariance grown by the initial one, the reading
+    fused ungated."""
     for i in range(2):
         for j in range(2):
             twist_cov[i, j] += est.twist_cov0[i, j]
     kf_update(twist_hat, twist_cov, reading, est.kf_r, math.inf, twist_hat, twist_cov)
-    return nis, False, True
 
 
 @njit(cache=True, inline="always")
@@ -363,11 +379,18 @@ def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work):
     nis, ok, repairs = _pose_update(est, ukf, pose_hat, pose_cov, reading, est.gate_pose, work)
     if ok or not force:
         return nis, ok, False, repairs
+    return nis, False, True, repairs + _force_pose(est, ukf, pose_hat, pose_cov, reading, work)
+
+
+@njit(cache=True)
+def _force_pose(est, ukf, pose_hat, pose_cov, reading, work):
+    """A gate reset of the pose filter: its covariance grown by the initial one, the
+    reading fused ungated; returns the covariance repairs."""
     for i in range(3):
         for j in range(3):
             pose_cov[i, j] += est.pose_cov0[i, j]
-    _, _, more = _pose_update(est, ukf, pose_hat, pose_cov, reading, math.inf, work)
-    return nis, False, True, repairs + more
+    _, _, repairs = _pose_update(est, ukf, pose_hat, pose_cov, reading, math.inf, work)
+    return repairs
 
 
 @njit(cache=True, inline="always")
