@@ -20,7 +20,7 @@ from neurotrack.control.mpc import Mpc
 from neurotrack.control.protocol import Controller, Estimate, ReferenceState
 from neurotrack.errors import InputError, RunError
 from neurotrack.layout import N_COLUMNS
-from neurotrack.loop import initial_state, run_loop, run_stretch
+from neurotrack.loop import initial_state, run_stretch
 from neurotrack.lowering import kernel_inputs
 from neurotrack.params import PLANT, PLANT_MUJOCO, PYTHON, is_external
 from neurotrack.plants.mujoco import build_plant
@@ -214,7 +214,10 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     if controller is not None:
         rows = run_controlled(scenario, inputs, noise, log, controller)
     else:
-        rows = run_loop(inputs, noise, log)
+        # initial_state and run_stretch from here, not run_loop: each compiled caller level
+        # optimises the whole loop's code again, seconds of the first run's compile time.
+        state = initial_state(inputs, noise, 1, np.empty(0))
+        _, rows = run_stretch(inputs, log, state, 0, False)
     if physics is not None and physics.unstable():
         raise SimulationError(
             "the MuJoCo simulation became unstable (non-finite acceleration); try a larger "
