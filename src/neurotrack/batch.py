@@ -26,7 +26,7 @@ from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_MET
 from neurotrack.loop import LoopInputs, initial_state, run_stretch
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import N_ACCUMULATOR, metric_vector, metrics_finish, metrics_start
-from neurotrack.params import CONTROLLER, is_external
+from neurotrack.params import CONTROLLER, LAG_REFILTER, is_external
 from neurotrack.scenario import SEED_LIMIT, Scenario, with_overrides
 from neurotrack.sensors import seed_noise
 from neurotrack.simulate import SimulationError, revalidate, simulate
@@ -121,6 +121,7 @@ def run_batch(
     schedule,
     wheels,
     seeds,
+    replays,
     v0,
     w0,
     settling_tolerance,
@@ -141,6 +142,9 @@ def run_batch(
         record of records, so its body builds the record itself.
     seeds : ndarray of int64, shape (N,)
         Each robot's seed: its streams are seeded here (:func:`neurotrack.sensors.seed_noise`).
+    replays : bool or None
+        True with ``estimator.lag_handling = "refilter"``, else None: the replay is compiled
+        only into the batch that needs it (:func:`neurotrack.loop.run_stretch`).
     v0, w0, settling_tolerance : float
         For :func:`neurotrack.metrics.metric_vector`.
     keep_every : int
@@ -177,7 +181,11 @@ def run_batch(
         metrics_start(acc, v0, w0, settling_tolerance)
         log = np.empty((n_kept + 1, N_COLUMNS))
         state = initial_state(inputs, seed_noise(seeds[i]), keep_every, acc)
-        _, rows = run_stretch(inputs, log, state, 0, False)
+        if replays is None:
+            _, rows = run_stretch(inputs, log, state, 0, False, None)
+        else:
+            priors = (state.prior, state.tau_history)
+            _, rows = run_stretch(inputs, log, state, 0, False, priors)
         if rows < n_rows:
             diverged[i] = True
             metrics[i, :] = np.nan
@@ -322,7 +330,8 @@ def simulate_batch(
     if threads is not None:
         set_num_threads(int(threads))
     try:
-        run_batch(*inputs, seeds, *settings, metrics, diverged, position_error, nees)
+        replays = True if inputs.est.lag_handling == LAG_REFILTER else None
+        run_batch(*inputs, seeds, replays, *settings, metrics, diverged, position_error, nees)
     finally:
         set_num_threads(previous)
     t = np.arange(position_error.shape[1]) * k * inputs.sim.dt if k else None

@@ -834,7 +834,7 @@ def initial_state(inputs, noise, keep, metrics):
 
 # nogil: runs on the MuJoCo plant, one model each, run side by side in threads.
 @njit(cache=True, nogil=True)
-def run_stretch(inputs, log, state, k0, resume):
+def run_stretch(inputs, log, state, k0, resume, priors):
     """The closed-loop time loop from step ``k0``; fills ``log`` row by row.
 
     Per step k: predict the filters from k-1 (KF with the torque the computer commanded,
@@ -863,6 +863,10 @@ def run_stretch(inputs, log, state, k0, resume):
         First step of this stretch.
     resume : bool
         Step ``k0``'s filters have run (the stretch stopped there): start with its command.
+    priors : tuple of ndarray or None
+        ``(state.prior, state.tau_history)`` with ``estimator.lag_handling = "refilter"``,
+        else None (:func:`replay_priors`): numba compiles the replay only into the loop
+        that is given one, so a run that never refilters does not wait for it.
 
     Returns
     -------
@@ -935,6 +939,8 @@ def run_stretch(inputs, log, state, k0, resume):
         state.stamps,
     )
     refilter = est.lag_handling == LAG_REFILTER
+    if refilter and priors is None:
+        raise ValueError("run_stretch: refilter needs the filters' priors (replay_priors)")
     law, hold, act_delay, act_lag = state.law, state.hold, state.act_delay, state.act_lag
     pause, command_in = state.pause, state.command
     acc, keep = state.metrics, state.keep
@@ -1035,7 +1041,8 @@ def run_stretch(inputs, log, state, k0, resume):
                 dt,
                 (use_kf, ukf, adaptive_q),
                 (twist_sensor, pose_sensor),
-                (twist_buf, pose_buf, prior, tau_hist),
+                (twist_buf, pose_buf),
+                priors,
                 (pose_hat, pose_cov, twist_hat, twist_cov),
                 q_pose,
                 timing,
@@ -1234,5 +1241,26 @@ def run_loop(inputs, noise, log):
         Python controller, which this loop cannot call (use ``neurotrack.simulate``).
     """
     state = initial_state(inputs, noise, 1, np.empty(0))
-    stopped, k = run_stretch(inputs, log, state, 0, False)
+    if inputs.est.lag_handling == LAG_REFILTER:
+        stopped, k = run_stretch(inputs, log, state, 0, False, (state.prior, state.tau_history))
+    else:
+        stopped, k = run_stretch(inputs, log, state, 0, False, None)
     return 0 if stopped else k
+
+
+def replay_priors(inputs, state):
+    """The ``priors`` argument of :func:`run_stretch` for a run: its kept priors and KF
+    inputs with ``refilter``, else None.
+
+    Parameters
+    ----------
+    inputs : LoopInputs
+    state : LoopState
+
+    Returns
+    -------
+    tuple of ndarray or None
+    """
+    if inputs.est.lag_handling == LAG_REFILTER:
+        return state.prior, state.tau_history
+    return None

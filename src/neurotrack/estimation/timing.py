@@ -665,6 +665,7 @@ def receive(
     flags,
     sensors,
     buffers,
+    priors,
     filters,
     q_pose,
     timing,
@@ -697,8 +698,11 @@ def receive(
     sensors : tuple of SensorParams
         (twist, pose).
     buffers : tuple of ndarray
-        (twist buffer, pose buffer, filter history (B, :func:`history_width`), the KF's
-        inputs by step (B, 2)).
+        (twist buffer, pose buffer).
+    priors : tuple of ndarray or None
+        (filter history (B, :func:`history_width`), the KF's inputs by step (B, 2)) with
+        ``refilter``; None with ``ignore``, and then the replay is not compiled at all (numba
+        prunes a branch on a None argument before typing it).
     filters : tuple of ndarray
         (pose mean, pose covariance, twist mean, twist covariance), priors → posteriors.
     q_pose : ndarray, shape (3, 3)
@@ -741,14 +745,20 @@ def receive(
     rejected = 0
     repairs = 0
     first = min(first_t, first_p)
-    if filtering and lag == LAG_REFILTER and n_twist + n_pose > old and first < k:
+    if (
+        priors is not None
+        and filtering
+        and lag == LAG_REFILTER
+        and n_twist + n_pose > old
+        and first < k
+    ):
         nis_twist, nis_pose, rejected, repairs = replay(
             first,
             k,
             est,
             dt,
             flags,
-            buffers,
+            (twist_buf, pose_buf, priors[0], priors[1]),
             filters,
             q_pose,
             gate_reset,
