@@ -18,25 +18,11 @@ import platform
 import time
 
 import numpy as np
+from bench_core import cpu_model
 from numba import njit
 
 from neurotrack import rng
-from neurotrack.sensors import INITIAL, JITTER, POSE, PROCESS, TWIST, WHEELS, noise_generators
-
-# The (source, part) keys of noise_generators, in its order.
-KEYS = np.array(
-    [
-        (PROCESS, 0),
-        (TWIST, 0),
-        (POSE, 0),
-        (TWIST, 1),
-        (POSE, 1),
-        (INITIAL, 0),
-        (JITTER, 0),
-        *[(WHEELS, part) for part in range(5)],
-    ],
-    dtype=np.int64,
-)
+from neurotrack.sensors import STREAMS, noise_generators
 
 
 @njit(cache=True)
@@ -88,8 +74,8 @@ def best(fn, repeats: int) -> float:
 
 
 def fresh_states(seed: int) -> np.ndarray:
-    states = np.zeros((len(KEYS), 4), dtype=np.uint64)
-    rng.seed_streams(seed, KEYS, states)
+    states = np.zeros((len(STREAMS), 4), dtype=np.uint64)
+    rng.seed_streams(seed, STREAMS, states)
     return states
 
 
@@ -105,17 +91,6 @@ def check_same_numbers(seed: int) -> None:
         )
     assert ours_normal(states, 10_000) == numba_normal(generators[0], 10_000)
     assert ours_double(states, 10_000) == numba_double(generators[0], 10_000)
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def main() -> None:
@@ -142,9 +117,9 @@ def main() -> None:
         rows.append((f"{name}, ns a draw", t_ours * 1e9, t_numba * 1e9, "numba Generator"))
 
     states = fresh_states(0)
-    seed_many(0, 10, KEYS, states)
+    seed_many(0, 10, STREAMS, states)
     m = args.seeds
-    t_seed = best(lambda: seed_many(0, m, KEYS, states), r) / m
+    t_seed = best(lambda: seed_many(0, m, STREAMS, states), r) / m
     m_py = max(m // 100, 100)
     t_py = best(lambda: [noise_generators(s) for s in range(m_py)], r) / m_py
     rows.append(("seeding 12 streams, µs a run", t_seed * 1e6, t_py * 1e6, "noise_generators"))
