@@ -1229,8 +1229,8 @@ def run_loop(inputs, noise, log):
     ----------
     inputs : LoopInputs
         The run's configuration, initial state and plant; ``gains.kind`` a compiled law.
-    draws : NoiseDraws
-        The run's random numbers, one row per step.
+    noise : ndarray of uint64, shape (len(STREAMS), 4)
+        The run's streams as seeded (``neurotrack.lowering.kernel_inputs``).
     log : ndarray, shape (n_steps + 1, N_COLUMNS)
         Output, columns as ``neurotrack.layout.COLUMNS``; row k is t_k = k·dt.
 
