@@ -181,11 +181,14 @@ def run_batch(
         metrics_start(acc, v0, w0, settling_tolerance)
         log = np.empty((n_kept + 1, N_COLUMNS))
         state = initial_state(inputs, seed_noise(seeds[i]), keep_every, acc)
+        # Typed int64 and bool, not as the literals 0 and False: the single run's signature,
+        # so that the loop is compiled once for both (numba compiles a literal anew).
+        k0, resume = np.int64(0), np.bool_(False)
         if replays is None:
-            _, rows = run_stretch(inputs, log, state, 0, False, None)
+            _, rows = run_stretch(inputs, log, state, k0, resume, None)
         else:
             priors = (state.prior, state.tau_history)
-            _, rows = run_stretch(inputs, log, state, 0, False, priors)
+            _, rows = run_stretch(inputs, log, state, k0, resume, priors)
         if rows < n_rows:
             diverged[i] = True
             metrics[i, :] = np.nan

@@ -1240,11 +1240,15 @@ def run_loop(inputs, noise, log):
         Rows written: ``n_steps + 1``, or fewer if the state became non-finite; 0 for a
         Python controller, which this loop cannot call (use ``neurotrack.simulate``).
     """
-    state = initial_state(inputs, noise, 1, np.empty(0))
+    # int64 and bool, not the literals: the signatures simulate() compiles (numba compiles
+    # a literal argument anew).
+    state = initial_state(inputs, noise, np.int64(1), np.empty(0))
+    k0, resume = np.int64(0), np.bool_(False)
     if inputs.est.lag_handling == LAG_REFILTER:
-        stopped, k = run_stretch(inputs, log, state, 0, False, (state.prior, state.tau_history))
+        priors = (state.prior, state.tau_history)
+        stopped, k = run_stretch(inputs, log, state, k0, resume, priors)
     else:
-        stopped, k = run_stretch(inputs, log, state, 0, False, None)
+        stopped, k = run_stretch(inputs, log, state, k0, resume, None)
     return 0 if stopped else k
 
 
