@@ -146,7 +146,7 @@ def run_batch(
         True with ``estimator.lag_handling = "refilter"``, else None: the replay is compiled
         only into the batch that needs it (:func:`neurotrack.loop.run_stretch`).
     v0, w0, settling_tolerance : float
-        For :func:`neurotrack.metrics.metric_vector`.
+        For :func:`neurotrack.metrics.metrics_start`.
     keep_every : int
         Keep every k-th row of the position error and NEES (0: none).
     metrics : ndarray, shape (N, N_METRICS)
