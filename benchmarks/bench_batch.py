@@ -39,6 +39,8 @@ def scenario(steps: int):
 
 def filterpy_rate(steps: int) -> float:
     s = scenario(steps)
+    # The kernels it calls compile on a cold numba cache: not part of the FilterPy loop's time.
+    filterpy_loop(scenario(5))
     t0 = time.perf_counter()
     filterpy_loop(s)
     return steps / (time.perf_counter() - t0)

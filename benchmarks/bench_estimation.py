@@ -50,6 +50,8 @@ def main() -> None:
     )
     scenario = load_scenario("report", overrides={"sim.duration": args.filterpy_steps * 0.01})
     reference = simulate(scenario)
+    # The kernels it calls compile on a cold numba cache: not part of the FilterPy loop's time.
+    filterpy_loop(load_scenario("report", overrides={"sim.duration": 0.05}))
     t0 = time.perf_counter()
     poses, _ = filterpy_loop(scenario)
     fp_rate = args.filterpy_steps / (time.perf_counter() - t0)

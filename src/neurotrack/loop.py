@@ -896,8 +896,7 @@ def run_stretch(inputs, log, state, k0, resume, priors):
     ukf = est.kind == UKF
     physics = plant.kind == PLANT_MUJOCO
     actuated = actuator_on(actuator)
-    # Arrays are taken out of the records once: reading an array field of a record inside
-    # the loop costs a reference-count round trip per access.
+    # Arrays are taken out of the records once, not read from them at every step.
     pose_q_input = est.pose_q_input
     wheels, wheel = inputs.wheels, state.wheel
     wheels_on = wheels.kind == ENCODERS_GYRO

@@ -53,7 +53,7 @@ def montecarlo_memory(n_runs: int, n_steps: int, keep_every: int, robots_at_once
     Per run, its arrays (seed, diverged, metrics and the kept position error and NEES
     rows, float64) twice (the tasks' outputs and their concatenation; the heap does not
     give the first back before ``runs.csv`` is made), its :data:`ROW_TEXT_BYTES` of
-    ``runs.csv`` and :data:`RUN_OVERHEAD_BYTES`; and the log and noise draws of every
+    ``runs.csv`` and :data:`RUN_OVERHEAD_BYTES`; and at most a full log for every
     robot simulated at once (:func:`neurotrack.experiments.executor.robot_bytes`).
     Measured peak resident memory, less that of a 10-run Monte Carlo, was 0.79 to 0.86
     of this for 10⁵ to 4·10⁵ runs of 21 and 201 kept rows.

@@ -304,8 +304,8 @@ def sweep_memory(
 
     :data:`CELL_BYTES` per cell; per run its seed in the plan, :data:`ROW_BYTES` and its
     grid values' text (held three times: cell body, ``runs.csv``, its encoding); the
-    rows of one cell being written or read (:data:`CELL_ROW_BYTES` each); and the log and
-    noise draws of every robot simulated at once
+    rows of one cell being written or read (:data:`CELL_ROW_BYTES` each); and at most a
+    full log for every robot simulated at once
     (:func:`neurotrack.experiments.executor.robot_bytes`).  Measured peak resident
     memory of 4 cells × 5·10⁴ runs, less that of a 10-run Monte Carlo, was 0.76 of this.
 
