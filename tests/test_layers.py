@@ -38,6 +38,7 @@ LAYERS: dict[str, int] = {
     "neurotrack.sensors": 1,
     "neurotrack.wheel_sensors": 1,
     "neurotrack.rng": 1,
+    "neurotrack.elementary": 1,
     "neurotrack.lend": 1,
     "neurotrack.metrics": 1,
     "neurotrack.control.*": 1,
