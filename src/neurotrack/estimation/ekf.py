@@ -36,8 +36,11 @@ def ekf_predict(x, p, v, omega, dt, model, q, x_out, p_out, work):
         Scratch space.
     """
     f, fp = work[0], work[1]
-    pose_motion_jacobian(x[2], v, omega, dt, model, f)
-    x_out[0], x_out[1], x_out[2] = pose_motion(x[0], x[1], x[2], v, omega, dt, model)
+    # x read once: read again after the Jacobian's stores into f, which LLVM cannot tell
+    # from x, θ would be a new value and its sine and cosine new calls.
+    x0, y0, theta = x[0], x[1], x[2]
+    pose_motion_jacobian(theta, v, omega, dt, model, f)
+    x_out[0], x_out[1], x_out[2] = pose_motion(x0, y0, theta, v, omega, dt, model)
     for i in range(3):
         for j in range(3):
             acc = 0.0

@@ -69,7 +69,7 @@ def motion_input(model, v, omega, twist_prior):
     return v, omega
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pose_motion(x, y, theta, v, omega, dt, model):
     """One step of the unicycle, the filters' process model f (see the module docstring).
 
@@ -100,7 +100,7 @@ def pose_motion(x, y, theta, v, omega, dt, model):
     return x + d * math.cos(theta + h), y + d * math.sin(theta + h), theta + omega * dt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pose_motion_jacobian(theta, v, omega, dt, model, out):
     """∂f/∂p of :func:`pose_motion` at (θ, v, ω), written into ``out`` (3×3), for the EKF.
 

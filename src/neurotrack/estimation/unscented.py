@@ -230,10 +230,14 @@ def ukf_predict(
     s_sum = 0.0
     c_sum = 0.0
     for i in range(sig.shape[0]):
+        # θᵢ read once and its sine and cosine taken before the (inlined) motion model, so
+        # that LLVM computes them once for both: read again after the stores into sig_f,
+        # which it cannot tell from sig, θᵢ would be a new value, and its sines new calls.
+        theta = sig[i, 2]
+        c, s = math.cos(theta), math.sin(theta)
         sig_f[i, 0], sig_f[i, 1], sig_f[i, 2] = pose_motion(
-            sig[i, 0], sig[i, 1], sig[i, 2], v, omega, dt, model
+            sig[i, 0], sig[i, 1], theta, v, omega, dt, model
         )
-        c, s = math.cos(sig[i, 2]), math.sin(sig[i, 2])
         s_sum += wm[i] * (s * cw + c * sw)
         c_sum += wm[i] * (c * cw - s * sw)
     weighted_moments(sig_f, wm, wc, q, ANGLE, math.atan2(s_sum, c_sum), x_out, p_out)
