@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from neurotrack.layout import N_COLUMNS, N_METRICS
-from neurotrack.loop import initial_state, replay_priors, run_stretch
+from neurotrack.loop import initial_state, run_stretch, stretch_arguments
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import N_ACCUMULATOR, metric_vector, metrics_finish, metrics_start
 from neurotrack.params import PLANT, PLANT_MUJOCO
@@ -33,7 +33,7 @@ def _run(scenario, keep, n_log_rows):
     metrics_start(acc, v0, w0, float(scenario.metrics.settling_tolerance))
     log = np.full((n_log_rows, N_COLUMNS), np.nan)
     state = initial_state(inputs, noise, keep, acc)
-    stopped, rows = run_stretch(inputs, log, state, 0, False, replay_priors(inputs, state))
+    stopped, rows = run_stretch(inputs, log, state, 0, False, *stretch_arguments(inputs, state))
     assert not stopped and rows == scenario.n_steps + 1
     del physics
     online = np.empty(N_METRICS)

@@ -23,7 +23,7 @@ from numba import get_num_threads, njit, prange, set_num_threads
 
 from neurotrack.errors import InputError
 from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_METRICS
-from neurotrack.loop import LoopInputs, initial_state, run_stretch
+from neurotrack.loop import LoopInputs, feature_flags, initial_state, run_stretch
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import N_ACCUMULATOR, metric_vector, metrics_finish, metrics_start
 from neurotrack.params import CONTROLLER, LAG_REFILTER, is_external
@@ -122,6 +122,10 @@ def run_batch(
     wheels,
     seeds,
     replays,
+    pursuit,
+    lqr,
+    encoders,
+    resets,
     v0,
     w0,
     settling_tolerance,
@@ -145,6 +149,9 @@ def run_batch(
     replays : bool or None
         True with ``estimator.lag_handling = "refilter"``, else None: the replay is compiled
         only into the batch that needs it (:func:`neurotrack.loop.run_stretch`).
+    pursuit, lqr, encoders, resets : bool or None
+        The features the runs use, passed on to :func:`neurotrack.loop.run_stretch`
+        (:func:`neurotrack.loop.feature_flags`).
     v0, w0, settling_tolerance : float
         For :func:`neurotrack.metrics.metrics_start`.
     keep_every : int
@@ -185,10 +192,14 @@ def run_batch(
         # so that the loop is compiled once for both (numba compiles a literal anew).
         k0, resume = np.int64(0), np.bool_(False)
         if replays is None:
-            _, rows = run_stretch(inputs, log, state, k0, resume, None)
+            _, rows = run_stretch(
+                inputs, log, state, k0, resume, None, pursuit, lqr, encoders, resets
+            )
         else:
             priors = (state.prior, state.tau_history)
-            _, rows = run_stretch(inputs, log, state, k0, resume, priors)
+            _, rows = run_stretch(
+                inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, resets
+            )
         if rows < n_rows:
             diverged[i] = True
             metrics[i, :] = np.nan
@@ -334,7 +345,8 @@ def simulate_batch(
         set_num_threads(int(threads))
     try:
         replays = True if inputs.est.lag_handling == LAG_REFILTER else None
-        run_batch(*inputs, seeds, replays, *settings, metrics, diverged, position_error, nees)
+        features = (replays, *feature_flags(inputs))
+        run_batch(*inputs, seeds, *features, *settings, metrics, diverged, position_error, nees)
     finally:
         set_num_threads(previous)
     t = np.arange(position_error.shape[1]) * k * inputs.sim.dt if k else None

@@ -77,7 +77,7 @@ from neurotrack.animation import _Scene
 from neurotrack.control.tracking_error import tracking_error
 from neurotrack.errors import InputError, RunError
 from neurotrack.layout import COLUMN_INDEX, N_COLUMNS
-from neurotrack.loop import initial_state, replay_priors, run_stretch
+from neurotrack.loop import initial_state, run_stretch, stretch_arguments
 from neurotrack.lowering import kernel_inputs
 from neurotrack.params import PLANT, PLANT_MUJOCO, PYTHON
 from neurotrack.plants.mujoco import build_plant
@@ -250,7 +250,7 @@ class TrackingEnv(gymnasium.Env):
         inputs = inputs._replace(gains=inputs.gains._replace(kind=PYTHON))
         log = np.full((inputs.sim.n_steps + 1, N_COLUMNS), np.nan)
         state = initial_state(inputs, noise, 1, np.empty(0))
-        stopped, k = run_stretch(inputs, log, state, 0, False, replay_priors(inputs, state))
+        stopped, k = run_stretch(inputs, log, state, 0, False, *stretch_arguments(inputs, state))
         # Step 0 is always an update, so the loop stops there before anything can go wrong.
         assert stopped and k == 0
         self._run = _Run(scenario, physics, inputs, log, state, k)
@@ -283,8 +283,8 @@ class TrackingEnv(gymnasium.Env):
             )
         run.state.command[:] = self._command(values)
         k0 = run.k
-        priors = replay_priors(run.inputs, run.state)
-        stopped, k = run_stretch(run.inputs, run.log, run.state, k0, True, priors)
+        features = stretch_arguments(run.inputs, run.state)
+        stopped, k = run_stretch(run.inputs, run.log, run.state, k0, True, *features)
         run.k = k
         # Rows k0 .. k-1 are the steps this action drove (applied torques of the log).
         rows = run.log[k0:k]

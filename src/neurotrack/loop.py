@@ -18,6 +18,13 @@ handed to a function or an inlined one (also inside a record such as the ``Estim
 atomic round trip each, so :func:`run_stretch` first lends itself its inputs, state and
 log (``neurotrack.lend``): the same data with no reference counted.
 
+Compiling the loop is most of a first run's time, so the features a run may not use (the
+replay, pure pursuit, LQR, the encoders + gyro sensor, the gate reset) are arguments of
+:func:`run_stretch` that are None when the run does not use them, handed down as plain
+arguments to the inlined steps that branch on them: numba prunes a branch on a None
+argument before typing it, so that loop compiles none of their code
+(:func:`stretch_arguments`).
+
 The plant step is the ideal model integrated here, or a MuJoCo robot stepped from inside
 the same loop (``neurotrack.plants.mujoco``).
 
@@ -362,7 +369,7 @@ def twist_nees(v, w, mean, cov):
 
 
 @njit(cache=True, inline="always")
-def _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor):
+def _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor, lqr):
     """A compiled kinematic law at an update: command → command rate.
 
     Parameters
@@ -380,6 +387,9 @@ def _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor
         ``sim.mode``.
     v_axis, w_axis, gain, v_floor : ndarray, ndarray, ndarray, float
         The LQR gain schedule (``neurotrack.control.lqr.GainSchedule``); unused by the others.
+    lqr : bool or None
+        None when ``gains.kind`` is not LQR: the LQR law is then not compiled (numba prunes
+        a branch on a None argument before typing it, :func:`run_stretch`).
 
     Returns
     -------
@@ -390,7 +400,7 @@ def _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor
     x_h, y_h, th_h, v_h, w_h = seam
     _, _, _, v_d, w_d, vd_dot, wd_dot = reference
     e_d, e_l, e_th = error
-    if gains.kind == LQR:
+    if lqr is not None and gains.kind == LQR:
         de_d, de_l, de_th = error_rates(e_d, e_l, e_th, v_h, w_h, v_d, w_d)
         v_r, w_r, vr_dot, wr_dot = lqr_law(
             v_axis,
@@ -452,7 +462,9 @@ def _judge(filtering, z, reference, error, command, gains):
 
 
 @njit(cache=True, inline="always")
-def compiled_law(ref, t, k, period_s, reference, seam, error, v_s, gains, mode, schedule, pp):
+def compiled_law(
+    ref, t, k, period_s, reference, seam, error, v_s, gains, mode, schedule, pp, pursuit, lqr
+):
     """The compiled controller at an update step: regulated pure pursuit, or a law of
     :func:`_law`; the one dispatch the loop and :class:`neurotrack.tracker.Tracker` use.
 
@@ -471,6 +483,9 @@ def compiled_law(ref, t, k, period_s, reference, seam, error, v_s, gains, mode, 
         (v_axis, w_axis, gain, v_floor) of the LQR gain schedule.
     pp : tuple of 3 float
         Pure pursuit's state (projection time, filtered v, filtered ω).
+    pursuit, lqr : bool or None
+        None for a law the caller never runs (pure pursuit; LQR, see :func:`_law`): numba
+        then compiles no code of it.
 
     Returns
     -------
@@ -478,7 +493,7 @@ def compiled_law(ref, t, k, period_s, reference, seam, error, v_s, gains, mode, 
         (command (v_r, ω_r, v̇_r, ω̇_r), the seam as used, pure pursuit's state after).
     """
     pp_tau, pp_vf, pp_wf = pp
-    if gains.kind == PURE_PURSUIT:
+    if pursuit is not None and gains.kind == PURE_PURSUIT:
         v_r, w_r, vr_dot, wr_dot, pp_tau, pp_vf, pp_wf = pursuit_command(
             ref,
             t,
@@ -505,7 +520,7 @@ def compiled_law(ref, t, k, period_s, reference, seam, error, v_s, gains, mode, 
         )
         return (v_r, w_r, vr_dot, wr_dot), seam, pp_tau, pp_vf, pp_wf
     v_axis, w_axis, gain, v_floor = schedule
-    cmd, seam = _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor)
+    cmd, seam = _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor, lqr)
     return cmd, seam, pp_tau, pp_vf, pp_wf
 
 
@@ -834,7 +849,7 @@ def initial_state(inputs, noise, keep, metrics):
 
 # nogil: runs on the MuJoCo plant, one model each, run side by side in threads.
 @njit(cache=True, nogil=True)
-def run_stretch(inputs, log, state, k0, resume, priors):
+def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, resets):
     """The closed-loop time loop from step ``k0``; fills ``log`` row by row.
 
     Per step k: predict the filters from k-1 (KF with the torque the computer commanded,
@@ -865,8 +880,13 @@ def run_stretch(inputs, log, state, k0, resume, priors):
         Step ``k0``'s filters have run (the stretch stopped there): start with its command.
     priors : tuple of ndarray or None
         ``(state.prior, state.tau_history)`` with ``estimator.lag_handling = "refilter"``,
-        else None (:func:`replay_priors`): numba compiles the replay only into the loop
-        that is given one, so a run that never refilters does not wait for it.
+        else None: numba compiles the replay only into the loop that is given one, so a run
+        that never refilters does not wait for it.
+    pursuit, lqr, encoders, resets : bool or None
+        True for each of pure pursuit, the LQR law, the encoders + gyro sensor and the
+        gate reset (``estimator.gate_reset`` > 0) that the run uses, else None: like the
+        replay, each is compiled only into the loops that use it.
+        :func:`stretch_arguments` gives ``priors`` and these four for a run.
 
     Returns
     -------
@@ -900,6 +920,13 @@ def run_stretch(inputs, log, state, k0, resume, priors):
     pose_q_input = est.pose_q_input
     wheels, wheel = inputs.wheels, state.wheel
     wheels_on = wheels.kind == ENCODERS_GYRO
+    if (
+        (gains.kind == PURE_PURSUIT and pursuit is None)
+        or (gains.kind == LQR and lqr is None)
+        or (wheels_on and encoders is None)
+        or (est.gate_reset > 0 and resets is None)
+    ):
+        raise ValueError("run_stretch: a feature of the run is turned off (stretch_arguments)")
     # The step's random numbers, drawn from the run's streams at each step (row 0): every
     # stream gives one row a step, read or not, so that row k is the k-th row of
     # ``neurotrack.sensors.draw_noise`` and a seed means the same noise as NumPy's.
@@ -939,7 +966,7 @@ def run_stretch(inputs, log, state, k0, resume, priors):
     )
     refilter = est.lag_handling == LAG_REFILTER
     if refilter and priors is None:
-        raise ValueError("run_stretch: refilter needs the filters' priors (replay_priors)")
+        raise ValueError("run_stretch: refilter needs the filters' priors (stretch_arguments)")
     law, hold, act_delay, act_lag = state.law, state.hold, state.act_delay, state.act_lag
     pause, command_in = state.pause, state.command
     acc, keep = state.metrics, state.keep
@@ -996,13 +1023,14 @@ def run_stretch(inputs, log, state, k0, resume, priors):
                     q_pose,
                     tau,
                     work,
+                    encoders,
                 )
             else:
                 repairs = 0
             if refilter:
                 save_prior(prior, k % prior.shape[0], pose_hat, pose_cov, twist_hat, twist_cov)
             # The readings taken at k wait in their buffers; those that arrive at k are fused.
-            if wheels_on:
+            if encoders is not None and wheels_on:
                 # The true wheel angles and gyro bias move on to k; the encoders and the
                 # gyro are read at the twist sensor's steps.
                 if k > 0:
@@ -1048,9 +1076,11 @@ def run_stretch(inputs, log, state, k0, resume, priors):
                 stamps,
                 (z_twist, z_pose),
                 work,
+                encoders,
+                resets,
             )
             repairs += more_repairs
-            if wheels_on and got_twist:
+            if encoders is not None and wheels_on and got_twist:
                 # Logged as the [v, ω] the encoders imply (the gyro reading is not logged).
                 z_twist[0], z_twist[1] = implied_twist(z_twist, wheels.radius, wheels.half_track)
             # Estimator seam: the controller reads only these five numbers.
@@ -1096,6 +1126,8 @@ def run_stretch(inputs, log, state, k0, resume, priors):
                     sim.mode,
                     (v_axis, w_axis, gain, v_floor),
                     (pp_tau, pp_vf, pp_wf),
+                    pursuit,
+                    lqr,
                 )
             held = (cmd[0], cmd[1], cmd[2], cmd[3], t)
             e_held = error[0]
@@ -1220,7 +1252,6 @@ def _store(sz, z, law, carried, hold, held):
         hold[i] = held[i]
 
 
-@njit(cache=True, nogil=True)
 def run_loop(inputs, noise, log):
     """A whole run of a compiled law in one call: :func:`run_stretch` from t = 0.
 
@@ -1239,21 +1270,38 @@ def run_loop(inputs, noise, log):
         Rows written: ``n_steps + 1``, or fewer if the state became non-finite; 0 for a
         Python controller, which this loop cannot call (use ``neurotrack.simulate``).
     """
-    # int64 and bool, not the literals: the signatures simulate() compiles (numba compiles
-    # a literal argument anew).
-    state = initial_state(inputs, noise, np.int64(1), np.empty(0))
-    k0, resume = np.int64(0), np.bool_(False)
-    if inputs.est.lag_handling == LAG_REFILTER:
-        priors = (state.prior, state.tau_history)
-        stopped, k = run_stretch(inputs, log, state, k0, resume, priors)
-    else:
-        stopped, k = run_stretch(inputs, log, state, k0, resume, None)
+    # Python, not compiled: a compiled caller would compile run_stretch for every
+    # combination of the features it might pass (and optimise the loop's code once more).
+    state = initial_state(inputs, noise, 1, np.empty(0))
+    stopped, k = run_stretch(inputs, log, state, 0, False, *stretch_arguments(inputs, state))
     return 0 if stopped else k
 
 
-def replay_priors(inputs, state):
-    """The ``priors`` argument of :func:`run_stretch` for a run: its kept priors and KF
-    inputs with ``refilter``, else None.
+def feature_flags(inputs):
+    """The ``pursuit, lqr, encoders, resets`` arguments of :func:`run_stretch` for a run.
+
+    Parameters
+    ----------
+    inputs : LoopInputs
+
+    Returns
+    -------
+    tuple of 4 (True or None)
+        True for each of pure pursuit, the LQR law, the encoders + gyro sensor and the gate
+        reset that the run uses, else None.
+    """
+    uses = (
+        inputs.gains.kind == PURE_PURSUIT,
+        inputs.gains.kind == LQR,
+        inputs.wheels.kind == ENCODERS_GYRO,
+        inputs.est.gate_reset > 0,
+    )
+    return tuple(True if used else None for used in uses)
+
+
+def stretch_arguments(inputs, state):
+    """The arguments of :func:`run_stretch` after ``resume`` for a run: ``priors`` (its
+    kept priors and KF inputs with ``refilter``, else None), then :func:`feature_flags`.
 
     Parameters
     ----------
@@ -1262,8 +1310,9 @@ def replay_priors(inputs, state):
 
     Returns
     -------
-    tuple of ndarray or None
+    tuple
+        (priors: tuple of ndarray or None, pursuit, lqr, encoders, resets: True or None).
     """
-    if inputs.est.lag_handling == LAG_REFILTER:
-        return state.prior, state.tau_history
-    return None
+    refilter = inputs.est.lag_handling == LAG_REFILTER
+    priors = (state.prior, state.tau_history) if refilter else None
+    return (priors, *feature_flags(inputs))

@@ -20,7 +20,7 @@ from neurotrack.control.mpc import Mpc
 from neurotrack.control.protocol import Controller, Estimate, ReferenceState
 from neurotrack.errors import InputError, RunError
 from neurotrack.layout import N_COLUMNS
-from neurotrack.loop import initial_state, replay_priors, run_stretch
+from neurotrack.loop import initial_state, run_stretch, stretch_arguments
 from neurotrack.lowering import kernel_inputs
 from neurotrack.params import PLANT, PLANT_MUJOCO, PYTHON, is_external
 from neurotrack.plants.mujoco import build_plant
@@ -143,8 +143,8 @@ def run_controlled(scenario, inputs, noise, log, controller: Controller) -> int:
     controller.reset(scenario)
     state = initial_state(inputs, noise, 1, np.empty(0))
     dt = inputs.sim.dt
-    priors = replay_priors(inputs, state)
-    stopped, k = run_stretch(inputs, log, state, 0, False, priors)
+    features = stretch_arguments(inputs, state)
+    stopped, k = run_stretch(inputs, log, state, 0, False, *features)
     while stopped:
         p = state.pause
         t = k * dt
@@ -163,7 +163,7 @@ def run_controlled(scenario, inputs, noise, log, controller: Controller) -> int:
                 "finite numbers (v, omega, v_dot, omega_dot)"
             )
         state.command[:] = values
-        stopped, k = run_stretch(inputs, log, state, k, True, priors)
+        stopped, k = run_stretch(inputs, log, state, k, True, *features)
     return k
 
 
@@ -218,7 +218,7 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
         # initial_state and run_stretch from here, not run_loop: each compiled caller level
         # optimises the whole loop's code again, seconds of the first run's compile time.
         state = initial_state(inputs, noise, 1, np.empty(0))
-        _, rows = run_stretch(inputs, log, state, 0, False, replay_priors(inputs, state))
+        _, rows = run_stretch(inputs, log, state, 0, False, *stretch_arguments(inputs, state))
     if physics is not None and physics.unstable():
         raise SimulationError(
             "the MuJoCo simulation became unstable (non-finite acceleration); try a larger "

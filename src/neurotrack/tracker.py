@@ -62,7 +62,7 @@ from neurotrack.estimation.timing import (
     save_prior,
 )
 from neurotrack.estimation.wheel_kf import encoder_to_end
-from neurotrack.loop import _held, _next_state, compiled_law
+from neurotrack.loop import _held, _next_state, compiled_law, feature_flags
 from neurotrack.lowering import kernel_inputs
 from neurotrack.model import saturate_torques
 from neurotrack.params import (
@@ -112,13 +112,13 @@ class TrackerCommand(NamedTuple):
 
 
 @njit(cache=True)
-def _control(inputs, k, pose_hat, twist_hat, tau, law, hold, neuron, out):
+def _control(inputs, k, pose_hat, twist_hat, tau, law, hold, neuron, out, pursuit, lqr):
     """The loop's controller at step k on the estimate: law or hold, torque law, limit.
 
     Updates the held command (``hold``), pure pursuit's state and the last update's e_D
     (``law``), the KF's torque input (``tau``) and steps the neuron (``neuron[0]``, as the
     loop does after the plant step).  ``out`` receives (v_r, ω_r, v̇_r, ω̇_r, τ_R, τ_L,
-    update 0/1).
+    update 0/1).  ``pursuit``, ``lqr``: as for ``neurotrack.loop.compiled_law``.
     """
     gains, ref, sim, robot = inputs.gains, inputs.ref, inputs.sim, inputs.robot
     schedule = inputs.schedule
@@ -145,6 +145,8 @@ def _control(inputs, k, pose_hat, twist_hat, tau, law, hold, neuron, out):
             sim.mode,
             (schedule.v_axis, schedule.w_axis, schedule.gain, schedule.v_floor),
             (pp_tau, pp_vf, pp_wf),
+            pursuit,
+            lqr,
         )
         hold[0] = cmd[0]
         hold[1] = cmd[1]
@@ -278,6 +280,8 @@ class Tracker:
         self._twist_hat = np.array(twist, dtype=float)
         self._twist_cov = est.twist_cov0.copy()
         self._wheels = inputs.wheels.kind == ENCODERS_GYRO
+        # The features compiled into the tracker's kernels (neurotrack.loop.feature_flags).
+        self._features = feature_flags(inputs)
         if self._wheels:
             # [v̂, ω̂, b̂_g], as the loop's initial state.
             self._twist_hat = np.array([self._twist_hat[0], self._twist_hat[1], 0.0])
@@ -331,6 +335,7 @@ class Tracker:
             self._hold,
             self._neuron,
             out,
+            *self._features[:2],
         )
         self._commanded = TrackerCommand(
             self._step * self.dt,
@@ -371,6 +376,7 @@ class Tracker:
                 self._q_pose,
                 self._tau,
                 self._work,
+                self._features[2],
             )
             self._step += 1
             self._commanded = None
@@ -491,6 +497,7 @@ class Tracker:
                 est.gate_reset,
                 self._timing,
                 self._work,
+                *self._features[2:],
             )
             nis = nis_pose if is_pose else nis_twist
         else:
@@ -499,7 +506,7 @@ class Tracker:
             )
             nis, rejected, repairs = fuse_buffered(
                 row, is_pose, est, self._use_kf, self._ukf, mean, cov, est.gate_reset,
-                self._timing, self._work,
+                self._timing, self._work, *self._features[2:],
             )  # fmt: skip
         self.repairs += int(repairs)
         self.rejected += int(rejected)

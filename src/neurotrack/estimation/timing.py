@@ -206,7 +206,19 @@ def arrivals(buf, k, period, max_delay, stamps):
 
 @njit(cache=True, inline="always")
 def predict_filters(
-    est, dt, use_kf, ukf, adaptive_q, pose_hat, pose_cov, twist_hat, twist_cov, q_pose, tau, work
+    est,
+    dt,
+    use_kf,
+    ukf,
+    adaptive_q,
+    pose_hat,
+    pose_cov,
+    twist_hat,
+    twist_cov,
+    q_pose,
+    tau,
+    work,
+    encoders,
 ):
     """One step of the filters' predict, k-1 → k, report eqs. (3), (4), (10)-(17), (43).
 
@@ -231,6 +243,10 @@ def predict_filters(
     work : tuple of ndarray
         Scratch: (pose, shape (3,); covariance, (3, 3); sigma points (7, 3) twice;
         (5, 3, 3)).
+    encoders : bool or None
+        None when the twist sensor is not the encoders + gyro (``est.wheel_filter``): its
+        filter is then not compiled (numba prunes a branch on a None argument before
+        typing it; the caller passes None down as an argument, not in a tuple).
 
     Returns
     -------
@@ -240,7 +256,7 @@ def predict_filters(
     pose_new, pose_cov_new, sig, sig_f, work3 = work
     motion = est.motion_model
     v_in, w_in = twist_hat[0], twist_hat[1]
-    if use_kf and est.wheel_filter[WF_KIND] == ENCODERS_GYRO:
+    if encoders is not None and use_kf and est.wheel_filter[WF_KIND] == ENCODERS_GYRO:
         # [v, ω, b_g]: the gyro bias held, its variance grown by the random walk's (no drag
         # model with this sensor: the scenario refuses one).
         q_bias = est.wheel_filter[WF_BIAS_Q]
@@ -284,7 +300,7 @@ def predict_filters(
 
 
 @njit(cache=True, inline="always")
-def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force):
+def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force, encoders, resets):
     """Fuse a [v, ω] reading: the KF update (5), (6), (40)-(42) gated on its NIS, or with
     no velocity filter the reading itself.
 
@@ -299,6 +315,10 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force):
     force : bool
         A gate reset: if the gate rejects the reading, fuse it anyway with the covariance
         grown by the initial covariance.
+    encoders, resets : bool or None
+        None when the run has no encoders + gyro sensor, no gate reset
+        (``estimator.gate_reset = 0``): that code is then not compiled (see
+        :func:`predict_filters`).
 
     With the encoders + gyro sensor (``est.wheel_filter``) the reading is (ω̃_R, ω̃_L, g) and the
     state [v, ω, b_g] (``neurotrack.estimation.wheel_kf.fuse_wheels``, its 3-dof gate); a
@@ -310,8 +330,8 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force):
     tuple
         (NIS (NaN without a KF), accepted by the gate, fused through a reset).
     """
-    if est.wheel_filter[WF_KIND] == ENCODERS_GYRO:
-        return _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force)
+    if encoders is not None and est.wheel_filter[WF_KIND] == ENCODERS_GYRO:
+        return _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force, resets)
     if not use_kf:
         twist_hat[0] = reading[0]
         twist_hat[1] = reading[1]
@@ -319,7 +339,7 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force):
     nis, ok = kf_update(
         twist_hat, twist_cov, reading, est.kf_r, est.gate_twist, twist_hat, twist_cov
     )
-    if ok or not force:
+    if resets is None or ok or not force:
         return nis, ok, False
     _force_twist(est, twist_hat, twist_cov, reading)
     return nis, False, True
@@ -329,11 +349,11 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force):
 # functions, compiled once: the fusions are inlined (numba IR inlining) into the loop and
 # into the replay, and each inlined copy is typed, lowered and optimised again.
 @njit(cache=True)
-def _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force):
+def _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force, resets):
     """:func:`fuse_twist` with the encoders + gyro sensor (same arguments and result)."""
     model = est.wheel_filter
     nis, ok = fuse_wheels(model, use_kf, twist_hat, twist_cov, reading, model[WF_GATE])
-    if ok or not force:
+    if resets is None or ok or not force:
         return nis, ok, False
     for i in range(2):
         for j in range(2):
@@ -354,7 +374,7 @@ def _force_twist(est, twist_hat, twist_cov, reading):
 
 
 @njit(cache=True, inline="always")
-def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work):
+def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work, resets):
     """Fuse a pose reading [x, y, θ]: the UKF update (18)-(24) or the EKF's (H = I), gated
     on its NIS.
 
@@ -370,6 +390,8 @@ def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work):
         A gate reset, as for :func:`fuse_twist`.
     work : tuple of ndarray
         As for :func:`predict_filters`.
+    resets : bool or None
+        As for :func:`fuse_twist`.
 
     Returns
     -------
@@ -377,7 +399,7 @@ def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work):
         (NIS, accepted by the gate, fused through a reset, covariance repairs).
     """
     nis, ok, repairs = _pose_update(est, ukf, pose_hat, pose_cov, reading, est.gate_pose, work)
-    if ok or not force:
+    if resets is None or ok or not force:
         return nis, ok, False, repairs
     return nis, False, True, repairs + _force_pose(est, ukf, pose_hat, pose_cov, reading, work)
 
@@ -471,7 +493,9 @@ def history_width(n_twist):
 
 
 @njit(cache=True, inline="always")
-def fuse_buffered(row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing, work):
+def fuse_buffered(
+    row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing, work, encoders, resets
+):
     """Fuse one arrived reading of a buffer, keeping its gate decision for replays.
 
     A reading fused for the first time (``ARRIVING``) counts: its NIS is returned, a
@@ -495,6 +519,8 @@ def fuse_buffered(row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing,
         The timing state (``T_…`` entries).
     work : tuple of ndarray
         As for :func:`predict_filters`.
+    encoders, resets : bool or None
+        As for :func:`fuse_twist` (with ``resets`` None, ``gate_reset`` must be 0).
 
     Returns
     -------
@@ -509,9 +535,9 @@ def fuse_buffered(row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing,
     value = row[B_VALUE:]
     repairs = 0
     if is_pose:
-        nis, ok, forced, repairs = fuse_pose(est, ukf, mean, cov, value, force, work)
+        nis, ok, forced, repairs = fuse_pose(est, ukf, mean, cov, value, force, work, resets)
     else:
-        nis, ok, forced = fuse_twist(est, use_kf, mean, cov, value, force)
+        nis, ok, forced = fuse_twist(est, use_kf, mean, cov, value, force, encoders, resets)
     if not new:
         return math.nan, 0, repairs
     row[B_STATE] = FORCED if forced else ARRIVED
@@ -523,7 +549,9 @@ def fuse_buffered(row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing,
 
 
 @njit(cache=True, inline="always")
-def fuse_stamp(m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, timing, work):
+def fuse_stamp(
+    m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, timing, work, encoders, resets
+):
     """Fuse the readings stamped m that have arrived: the twist reading, then the pose's.
 
     Parameters
@@ -531,7 +559,7 @@ def fuse_stamp(m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, ti
     m : int
         The stamp.
     twist_buf, pose_buf : ndarray, shape (B, BUFFER_WIDTH)
-    est, use_kf, ukf, gate_reset, timing, work
+    est, use_kf, ukf, gate_reset, timing, work, encoders, resets
         As for :func:`fuse_buffered`.
     filters : tuple of ndarray
         (pose mean, pose covariance, twist mean, twist covariance).
@@ -549,22 +577,26 @@ def fuse_stamp(m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, ti
     row = twist_buf[m % twist_buf.shape[0]]
     if row[B_STAMP] == m and row[B_STATE] >= ARRIVED:
         nis_twist, rej, rep = fuse_buffered(
-            row, False, est, use_kf, ukf, twist_hat, twist_cov, gate_reset, timing, work
-        )
+            row, False, est, use_kf, ukf, twist_hat, twist_cov, gate_reset, timing, work,
+            encoders, resets,
+        )  # fmt: skip
         rejected += rej
         repairs += rep
     row = pose_buf[m % pose_buf.shape[0]]
     if row[B_STAMP] == m and row[B_STATE] >= ARRIVED:
         nis_pose, rej, rep = fuse_buffered(
-            row, True, est, use_kf, ukf, pose_hat, pose_cov, gate_reset, timing, work
-        )
+            row, True, est, use_kf, ukf, pose_hat, pose_cov, gate_reset, timing, work,
+            encoders, resets,
+        )  # fmt: skip
         rejected += rej
         repairs += rep
     return nis_twist, nis_pose, rejected, repairs
 
 
 @njit(cache=True)
-def replay(first, k, est, dt, flags, buffers, filters, q_pose, gate_reset, timing, work):
+def replay(
+    first, k, est, dt, flags, buffers, filters, q_pose, gate_reset, timing, work, encoders, resets
+):
     """Run the filters again from their prior at step ``first`` to step k.
 
     At each step m the filters predict from m - 1 with the KF input of m - 1 (not at
@@ -576,7 +608,7 @@ def replay(first, k, est, dt, flags, buffers, filters, q_pose, gate_reset, timin
     ----------
     first, k : int
         Steps; the history must hold the prior of ``first`` (``k - first`` < its rows).
-    est, dt, flags, buffers, filters, q_pose, gate_reset, timing, work
+    est, dt, flags, buffers, filters, q_pose, gate_reset, timing, work, encoders, resets
         As for :func:`receive`.
 
     Returns
@@ -610,11 +642,13 @@ def replay(first, k, est, dt, flags, buffers, filters, q_pose, gate_reset, timin
                 q_pose,
                 inputs[(m - 1) % b],
                 work,
+                encoders,
             )
             save_prior(prior, m % b, pose_hat, pose_cov, twist_hat, twist_cov)
         nt, npo, rej, rep = fuse_stamp(
-            m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, timing, work
-        )
+            m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, timing, work,
+            encoders, resets,
+        )  # fmt: skip
         nis_twist = nt if math.isfinite(nt) else nis_twist
         nis_pose = npo if math.isfinite(npo) else nis_pose
         rejected += rej
@@ -672,6 +706,8 @@ def receive(
     stamps,
     readings,
     work,
+    encoders,
+    resets,
 ):
     """The readings that arrive at step k, fused as ``estimator.lag_handling`` says.
 
@@ -715,6 +751,8 @@ def receive(
         (twist, shape (2,); pose, shape (3,)): receive the last arriving reading of each.
     work : tuple of ndarray
         As for :func:`predict_filters`.
+    encoders, resets : bool or None
+        As for :func:`fuse_buffered`.
 
     Returns
     -------
@@ -764,6 +802,8 @@ def receive(
             gate_reset,
             timing,
             work,
+            encoders,
+            resets,
         )
     elif filtering:
         # Also refilter's fusion when every reading arriving is of this step: replay(k, k)
@@ -774,8 +814,9 @@ def receive(
             if row[B_STATE] != ARRIVING:
                 continue  # dropped as too old
             nis_twist, rej, _ = fuse_buffered(
-                row, False, est, use_kf, ukf, twist_hat, twist_cov, gate_reset, timing, work
-            )
+                row, False, est, use_kf, ukf, twist_hat, twist_cov, gate_reset, timing, work,
+                encoders, resets,
+            )  # fmt: skip
             rejected += rej
         b = pose_buf.shape[0]
         for i in range(n_pose):
@@ -783,8 +824,9 @@ def receive(
             if row[B_STATE] != ARRIVING:
                 continue
             nis_pose, rej, rep = fuse_buffered(
-                row, True, est, use_kf, ukf, pose_hat, pose_cov, gate_reset, timing, work
-            )
+                row, True, est, use_kf, ukf, pose_hat, pose_cov, gate_reset, timing, work,
+                encoders, resets,
+            )  # fmt: skip
             rejected += rej
             repairs += rep
     return (

@@ -1,0 +1,73 @@
+"""The features a run does not use are left out of its compiled loop (``run_stretch`` takes
+None for each): the loop without them gives the record of the loop with all of them, bit for
+bit, and a loop without a feature refuses a run that uses it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from neurotrack.layout import N_COLUMNS
+from neurotrack.loop import feature_flags, initial_state, run_stretch, stretch_arguments
+from neurotrack.lowering import kernel_inputs
+from neurotrack.scenario import load_scenario
+
+# Every feature compiled in (one more signature of the loop, shared by the cases below).
+ALL_ON = (True, True, True, True)
+RESETS = {"estimator.gate_probability": 0.5, "estimator.gate_reset": 2}
+
+
+def _record(scenario, flags=None):
+    """The full record of a run, through the loop with ``flags`` (default: the run's own)."""
+    inputs, noise = kernel_inputs(scenario)
+    state = initial_state(inputs, noise, 1, np.empty(0))
+    priors, *own = stretch_arguments(inputs, state)
+    log = np.full((scenario.n_steps + 1, N_COLUMNS), np.nan)
+    stopped, rows = run_stretch(inputs, log, state, 0, False, priors, *(flags or own))
+    assert not stopped and rows == scenario.n_steps + 1
+    return log
+
+
+@pytest.mark.parametrize(
+    ("preset", "overrides", "uses"),
+    [
+        ("report", {}, (None, None, None, None)),
+        # A gate that rejects half the good readings: its resets fire (see the test below).
+        ("report", RESETS, (None, None, None, True)),
+        ("encoders", {}, (None, None, True, None)),
+        ("report", {"controller.kind": "pure_pursuit"}, (True, None, None, None)),
+        ("report", {"controller.kind": "lqr"}, (None, True, None, None)),
+    ],
+)
+def test_the_loop_without_the_unused_features_gives_the_full_loops_record(preset, overrides, uses):
+    scenario = load_scenario(preset, overrides={"sim.duration": 3.0, **overrides})
+    inputs, _ = kernel_inputs(scenario, draw=False)
+    assert feature_flags(inputs) == uses
+    pruned = _record(scenario)
+    assert np.isfinite(pruned).any(axis=0).sum() > 40
+    assert np.array_equal(pruned, _record(scenario, ALL_ON), equal_nan=True)
+
+
+def test_the_gate_reset_case_resets_its_gates():
+    """The case above exercises the gate reset: without it the record is another."""
+    overrides = {"sim.duration": 3.0, **RESETS}
+    with_resets = _record(load_scenario("report", overrides=overrides))
+    without = _record(
+        load_scenario("report", overrides={**overrides, "estimator.gate_reset": None})
+    )
+    assert not np.array_equal(with_resets, without, equal_nan=True)
+
+
+@pytest.mark.parametrize(
+    ("preset", "overrides"),
+    [
+        ("report", {"controller.kind": "pure_pursuit"}),
+        ("report", {"controller.kind": "lqr"}),
+        ("encoders", {}),
+        ("report", {"estimator.gate_reset": 3}),
+    ],
+)
+def test_a_loop_without_a_feature_refuses_a_run_that_uses_it(preset, overrides):
+    scenario = load_scenario(preset, overrides={"sim.duration": 0.5, **overrides})
+    with pytest.raises(ValueError, match="turned off"):
+        _record(scenario, (None, None, None, None))
