@@ -1,16 +1,31 @@
 """The features a run does not use are left out of its compiled loop (``run_stretch`` takes
 None for each): the loop without them gives the record of the loop with all of them, bit for
-bit, and a loop without a feature refuses a run that uses it."""
+bit, and a loop without a feature refuses a run that uses it.  A command that runs several
+scenarios compiles one loop, for the union of their features."""
 
 from __future__ import annotations
 
+import dataclasses
+from types import MappingProxyType
+
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
+from neurotrack.batch import loop_features, run_batch
+from neurotrack.experiments.benchmark import load_suite, plan_benchmark, run_benchmark
 from neurotrack.layout import N_COLUMNS
-from neurotrack.loop import feature_flags, initial_state, run_stretch, stretch_arguments
+from neurotrack.loop import (
+    LoopFeatures,
+    feature_flags,
+    initial_state,
+    run_stretch,
+    stretch_arguments,
+)
 from neurotrack.lowering import kernel_inputs
 from neurotrack.scenario import load_scenario
+from neurotrack.simulate import simulate
 
 # Every feature compiled in (one more signature of the loop, shared by the cases below).
 ALL_ON = (True, True, True, True)
@@ -71,3 +86,48 @@ def test_a_loop_without_a_feature_refuses_a_run_that_uses_it(preset, overrides):
     scenario = load_scenario(preset, overrides={"sim.duration": 0.5, **overrides})
     with pytest.raises(ValueError, match="turned off"):
         _record(scenario, (None, None, None, None))
+
+
+# --- a command's runs share one compiled loop -------------------------------------------------
+
+
+@given(st.tuples(*[st.booleans()] * 5), st.tuples(*[st.booleans()] * 5))
+def test_union_is_each_features_or(a, b):
+    union = LoopFeatures(*a).union(LoopFeatures(*b))
+    assert union == LoopFeatures(*(x or y for x, y in zip(a, b, strict=True)))
+    assert LoopFeatures(*a).union(None) == LoopFeatures(*a)
+
+
+def test_loop_features_are_the_union_of_the_scenarios():
+    report = load_scenario("report")
+    pursuit = load_scenario("report", overrides={"controller.kind": "pure_pursuit"})
+    faults = load_scenario("faults")  # refilters, and resets the gate
+    assert loop_features([report]) == LoopFeatures()
+    assert loop_features([report, pursuit]) == LoopFeatures(pursuit=True)
+    assert loop_features([pursuit, faults]) == LoopFeatures(replay=True, pursuit=True, resets=True)
+    assert loop_features([]) == LoopFeatures()
+
+
+def test_a_run_given_more_features_gives_the_same_record():
+    # The features a run does not use only make its loop larger; the run skips them.
+    scenario = load_scenario("report", overrides={"sim.duration": 3.0})
+    more = LoopFeatures(pursuit=True, lqr=True, encoders=True, resets=True)
+    own, larger = simulate(scenario).data, simulate(scenario, features=more).data
+    assert np.array_equal(own, larger, equal_nan=True)
+
+
+def test_a_benchmark_of_several_controllers_compiles_one_batch_loop():
+    # Pure pursuit, LQR and backstepping in a faults cell (replay, gate reset) and a nominal
+    # one: six combinations of features, which one loop compiled for their union serves.
+    suite = load_suite("smoke")
+    suite = dataclasses.replace(
+        suite,
+        variants=MappingProxyType(
+            {"nominal": {}, "faults": load_suite("default").variants["faults"]}
+        ),
+    )
+    plan = plan_benchmark(suite, ["bioinspired", "pure_pursuit", "lqr"], seeds=2)
+    before = len(run_batch.signatures)
+    result = run_benchmark(plan, workers=1)
+    assert not result.diverged.any()
+    assert len(run_batch.signatures) - before <= 1

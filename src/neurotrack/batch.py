@@ -23,10 +23,10 @@ from numba import get_num_threads, njit, prange, set_num_threads
 
 from neurotrack.errors import InputError
 from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_METRICS
-from neurotrack.loop import LoopInputs, feature_flags, initial_state, run_stretch
+from neurotrack.loop import LoopFeatures, LoopInputs, features_of, initial_state, run_stretch
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import N_ACCUMULATOR, metric_vector, metrics_finish, metrics_start
-from neurotrack.params import CONTROLLER, LAG_REFILTER, is_external
+from neurotrack.params import CONTROLLER, is_external
 from neurotrack.scenario import SEED_LIMIT, Scenario, with_overrides
 from neurotrack.sensors import seed_noise
 from neurotrack.simulate import SimulationError, revalidate, simulate
@@ -266,6 +266,27 @@ class BatchResult:
         return frame
 
 
+def loop_features(scenarios: Iterable[Scenario]) -> LoopFeatures:
+    """The loop features that any of the scenarios' runs uses (their union).
+
+    Hand it to each of their runs (``simulate``'s and :func:`simulate_batch`'s ``features``)
+    so that numba compiles one loop for all of them (:class:`neurotrack.loop.LoopFeatures`).
+
+    Parameters
+    ----------
+    scenarios : iterable of neurotrack.scenario.Scenario
+
+    Returns
+    -------
+    neurotrack.loop.LoopFeatures
+    """
+    used = LoopFeatures()
+    for scenario in scenarios:
+        inputs, _ = kernel_inputs(scenario, draw=False)
+        used = used.union(features_of(inputs))
+    return used
+
+
 def simulate_batch(
     scenario: Scenario,
     seeds: Sequence[int] | np.ndarray | None = None,
@@ -273,6 +294,7 @@ def simulate_batch(
     keep_every: int | None = None,
     threads: int | None = None,
     overrides: Sequence[Mapping[str, object]] | None = None,
+    features: LoopFeatures | None = None,
 ) -> BatchResult:
     """Run a scenario for many seeds in one compiled, parallel call.
 
@@ -297,6 +319,10 @@ def simulate_batch(
     overrides : sequence of mapping, optional
         One mapping of dotted keys per run (``{"controller.c1": 3.0}``), applied to the
         scenario for that run; its keys become columns of :meth:`BatchResult.to_pandas`.
+    features : neurotrack.loop.LoopFeatures, optional
+        Loop features to compile in besides the scenario's own: a command that runs other
+        scenarios too passes their union (:func:`loop_features`), so that one compiled loop
+        serves all of them.  The results do not depend on it.
 
     Returns
     -------
@@ -332,9 +358,11 @@ def simulate_batch(
     if threads is not None:
         threads = _positive_int("threads", threads)
     if overrides is not None:
-        return _batch_with_overrides(scenario, seeds, keep_every, threads, list(overrides))
+        return _batch_with_overrides(
+            scenario, seeds, keep_every, threads, list(overrides), features
+        )
     if scenario.plant.kind != "ideal" or is_external(CONTROLLER.code(scenario.controller.kind)):
-        return _batch_one_by_one(scenario, seeds, keep_every, threads)
+        return _batch_one_by_one(scenario, seeds, keep_every, threads, features)
     inputs, _ = kernel_inputs(scenario, draw=False)
     n = seeds.size
     k, metrics, diverged, position_error, nees = _outputs(scenario, n, keep_every)
@@ -344,9 +372,8 @@ def simulate_batch(
     if threads is not None:
         set_num_threads(int(threads))
     try:
-        replays = True if inputs.est.lag_handling == LAG_REFILTER else None
-        features = (replays, *feature_flags(inputs))
-        run_batch(*inputs, seeds, *features, *settings, metrics, diverged, position_error, nees)
+        flags = tuple(True if used else None for used in features_of(inputs).union(features))
+        run_batch(*inputs, seeds, *flags, *settings, metrics, diverged, position_error, nees)
     finally:
         set_num_threads(previous)
     t = np.arange(position_error.shape[1]) * k * inputs.sim.dt if k else None
@@ -369,7 +396,7 @@ def _outputs(scenario, n: int, keep_every: int | None):
     )
 
 
-def _batch_one_by_one(scenario, seeds, keep_every, threads) -> BatchResult:
+def _batch_one_by_one(scenario, seeds, keep_every, threads, features) -> BatchResult:
     """A batch on a plant with state of its own (MuJoCo), or of a Python controller: one
     :func:`simulate` per seed.
 
@@ -386,7 +413,8 @@ def _batch_one_by_one(scenario, seeds, keep_every, threads) -> BatchResult:
     def run(i: int) -> None:
         seed = int(seeds[i])
         try:
-            log = simulate(with_overrides(scenario, {"sim.seed": seed}, f"seed {seed}")).data
+            run = with_overrides(scenario, {"sim.seed": seed}, f"seed {seed}")
+            log = simulate(run, features=features).data
         except SimulationError:
             diverged[i] = True
             metrics[i] = position_error[i] = nees[i] = np.nan
@@ -404,7 +432,7 @@ def _batch_one_by_one(scenario, seeds, keep_every, threads) -> BatchResult:
     )
 
 
-def _batch_with_overrides(scenario, seeds, keep_every, threads, overrides) -> BatchResult:
+def _batch_with_overrides(scenario, seeds, keep_every, threads, overrides, features) -> BatchResult:
     if len(overrides) != seeds.size:
         raise InputError(
             f"overrides must hold one mapping per run: {len(overrides)} for {seeds.size} runs"
@@ -412,13 +440,22 @@ def _batch_with_overrides(scenario, seeds, keep_every, threads, overrides) -> Ba
     groups: dict[str, list[int]] = {}
     for i, ov in enumerate(overrides):
         groups.setdefault(json.dumps(dict(ov), sort_keys=True, default=str), []).append(i)
+    variants = {
+        key: with_overrides(scenario, json.loads(key), f"overrides of run {rows[0]}")
+        for key, rows in groups.items()
+    }
+    # One compiled loop for all the groups, whatever features their overrides turn on.
+    features = loop_features(variants.values()).union(features)
     parts = {}
     for key, rows in groups.items():
-        variant = with_overrides(scenario, json.loads(key), f"overrides of run {rows[0]}")
-        parts[key] = (
-            rows,
-            simulate_batch(variant, seeds=seeds[rows], keep_every=keep_every, threads=threads),
+        batch = simulate_batch(
+            variants[key],
+            seeds=seeds[rows],
+            keep_every=keep_every,
+            threads=threads,
+            features=features,
         )
+        parts[key] = (rows, batch)
     first = next(iter(parts.values()))[1]
     n = seeds.size
     metrics = np.empty((n, N_METRICS))

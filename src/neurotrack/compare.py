@@ -13,6 +13,7 @@ import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from neurotrack.batch import loop_features
 from neurotrack.params import CONTROLLER, ESTIMATOR, PLANT
 from neurotrack.result import Result
 from neurotrack.scenario import Scenario, ScenarioError, validate_scenario
@@ -166,8 +167,11 @@ def compare(
         As :func:`variants`.
     """
     results = {}
-    for label, variant in variants(scenario, controllers, estimators, plants).items():
-        results[label] = simulate(variant)
+    runs = variants(scenario, controllers, estimators, plants)
+    # One compiled loop for all the variants, whatever features each turns on.
+    features = loop_features(runs.values())
+    for label, variant in runs.items():
+        results[label] = simulate(variant, features=features)
         if on_run is not None:
             on_run(label)
     return Comparison(results)

@@ -1277,8 +1277,32 @@ def run_loop(inputs, noise, log):
     return 0 if stopped else k
 
 
-def feature_flags(inputs):
-    """The ``pursuit, lqr, encoders, resets`` arguments of :func:`run_stretch` for a run.
+class LoopFeatures(NamedTuple):
+    """The loop's optional features that a run, or all the runs of a command, use.
+
+    Each is compiled only into the loops whose runs use it (:func:`run_stretch`). A command
+    that runs several scenarios (a benchmark's controllers and cells, a sweep's grid, a
+    study's cells) hands the union of theirs to every run (:meth:`union`), so that numba
+    compiles one loop for all of them instead of one per combination, some 40-50 s each on
+    a cold cache. A run's results do not depend on it: a feature the run does not use is
+    skipped at run time (``tests/test_loop_features.py``).
+    """
+
+    replay: bool = False  # estimator.lag_handling = "refilter"
+    pursuit: bool = False  # regulated pure pursuit
+    lqr: bool = False  # the LQR law
+    encoders: bool = False  # the encoders + gyro twist sensor
+    resets: bool = False  # estimator.gate_reset > 0
+
+    def union(self, other: LoopFeatures | None) -> LoopFeatures:
+        """The features that this or ``other`` (None: none) uses."""
+        if other is None:
+            return self
+        return LoopFeatures(*(a or b for a, b in zip(self, other, strict=True)))
+
+
+def features_of(inputs) -> LoopFeatures:
+    """The features a run uses.
 
     Parameters
     ----------
@@ -1286,20 +1310,37 @@ def feature_flags(inputs):
 
     Returns
     -------
+    LoopFeatures
+    """
+    return LoopFeatures(
+        replay=bool(inputs.est.lag_handling == LAG_REFILTER),
+        pursuit=bool(inputs.gains.kind == PURE_PURSUIT),
+        lqr=bool(inputs.gains.kind == LQR),
+        encoders=bool(inputs.wheels.kind == ENCODERS_GYRO),
+        resets=bool(inputs.est.gate_reset > 0),
+    )
+
+
+def feature_flags(inputs, also: LoopFeatures | None = None):
+    """The ``pursuit, lqr, encoders, resets`` arguments of :func:`run_stretch` for a run.
+
+    Parameters
+    ----------
+    inputs : LoopInputs
+    also : LoopFeatures, optional
+        Features to compile in as well (those of the command's other runs).
+
+    Returns
+    -------
     tuple of 4 (True or None)
         True for each of pure pursuit, the LQR law, the encoders + gyro sensor and the gate
-        reset that the run uses, else None.
+        reset that the run (or ``also``) uses, else None.
     """
-    uses = (
-        inputs.gains.kind == PURE_PURSUIT,
-        inputs.gains.kind == LQR,
-        inputs.wheels.kind == ENCODERS_GYRO,
-        inputs.est.gate_reset > 0,
-    )
-    return tuple(True if used else None for used in uses)
+    used = features_of(inputs).union(also)
+    return tuple(True if u else None for u in used[1:])
 
 
-def stretch_arguments(inputs, state):
+def stretch_arguments(inputs, state, also: LoopFeatures | None = None):
     """The arguments of :func:`run_stretch` after ``resume`` for a run: ``priors`` (its
     kept priors and KF inputs with ``refilter``, else None), then :func:`feature_flags`.
 
@@ -1307,12 +1348,16 @@ def stretch_arguments(inputs, state):
     ----------
     inputs : LoopInputs
     state : LoopState
+    also : LoopFeatures, optional
+        Features to compile in as well (those of the command's other runs).
 
     Returns
     -------
     tuple
         (priors: tuple of ndarray or None, pursuit, lqr, encoders, resets: True or None).
+        With ``also.replay`` and a run that does not refilter, ``priors`` is the run's
+        (empty) priors: the loop compiled with the replay never reads them.
     """
-    refilter = inputs.est.lag_handling == LAG_REFILTER
-    priors = (state.prior, state.tau_history) if refilter else None
-    return (priors, *feature_flags(inputs))
+    used = features_of(inputs).union(also)
+    priors = (state.prior, state.tau_history) if used.replay else None
+    return (priors, *feature_flags(inputs, also))

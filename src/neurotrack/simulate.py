@@ -20,7 +20,7 @@ from neurotrack.control.mpc import Mpc
 from neurotrack.control.protocol import Controller, Estimate, ReferenceState
 from neurotrack.errors import InputError, RunError
 from neurotrack.layout import N_COLUMNS
-from neurotrack.loop import initial_state, run_stretch, stretch_arguments
+from neurotrack.loop import LoopFeatures, initial_state, run_stretch, stretch_arguments
 from neurotrack.lowering import kernel_inputs
 from neurotrack.params import PLANT, PLANT_MUJOCO, PYTHON, is_external
 from neurotrack.plants.mujoco import build_plant
@@ -119,7 +119,9 @@ def controller_for(scenario) -> Controller:
     return controller
 
 
-def run_controlled(scenario, inputs, noise, log, controller: Controller) -> int:
+def run_controlled(
+    scenario, inputs, noise, log, controller: Controller, features: LoopFeatures | None = None
+) -> int:
     """Run the loop in stretches, asking ``controller`` for the command at each update.
 
     Parameters
@@ -129,6 +131,8 @@ def run_controlled(scenario, inputs, noise, log, controller: Controller) -> int:
     inputs, noise, log
         As for :func:`neurotrack.loop.run_loop`; ``inputs.gains.kind`` is a Python kind.
     controller : Controller
+    features : neurotrack.loop.LoopFeatures, optional
+        As for :func:`simulate`.
 
     Returns
     -------
@@ -143,8 +147,8 @@ def run_controlled(scenario, inputs, noise, log, controller: Controller) -> int:
     controller.reset(scenario)
     state = initial_state(inputs, noise, 1, np.empty(0))
     dt = inputs.sim.dt
-    features = stretch_arguments(inputs, state)
-    stopped, k = run_stretch(inputs, log, state, 0, False, *features)
+    arguments = stretch_arguments(inputs, state, features)
+    stopped, k = run_stretch(inputs, log, state, 0, False, *arguments)
     while stopped:
         p = state.pause
         t = k * dt
@@ -163,11 +167,13 @@ def run_controlled(scenario, inputs, noise, log, controller: Controller) -> int:
                 "finite numbers (v, omega, v_dot, omega_dot)"
             )
         state.command[:] = values
-        stopped, k = run_stretch(inputs, log, state, k, True, *features)
+        stopped, k = run_stretch(inputs, log, state, k, True, *arguments)
     return k
 
 
-def simulate(scenario, controller: Controller | None = None) -> Result:
+def simulate(
+    scenario, controller: Controller | None = None, features: LoopFeatures | None = None
+) -> Result:
     """Run one closed-loop simulation.
 
     Parameters
@@ -178,6 +184,10 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     controller : Controller, optional
         A Python controller to run instead of ``controller.kind``'s law (the scenario's
         ``controller.rate`` and ``hold`` still apply); see ``neurotrack.control.protocol``.
+    features : neurotrack.loop.LoopFeatures, optional
+        Loop features to compile in besides the scenario's own: code that runs other
+        scenarios too passes their union (``neurotrack.batch.loop_features``), so that one
+        compiled loop serves all of them.  The result does not depend on it.
 
     Returns
     -------
@@ -213,12 +223,13 @@ def simulate(scenario, controller: Controller | None = None) -> Result:
     elif is_external(inputs.gains.kind):
         controller = controller_for(scenario)
     if controller is not None:
-        rows = run_controlled(scenario, inputs, noise, log, controller)
+        rows = run_controlled(scenario, inputs, noise, log, controller, features)
     else:
         # initial_state and run_stretch from here, not run_loop: each compiled caller level
         # optimises the whole loop's code again, seconds of the first run's compile time.
         state = initial_state(inputs, noise, 1, np.empty(0))
-        _, rows = run_stretch(inputs, log, state, 0, False, *stretch_arguments(inputs, state))
+        arguments = stretch_arguments(inputs, state, features)
+        _, rows = run_stretch(inputs, log, state, 0, False, *arguments)
     if physics is not None and physics.unstable():
         raise SimulationError(
             "the MuJoCo simulation became unstable (non-finite acceleration); try a larger "

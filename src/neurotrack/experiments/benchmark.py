@@ -47,6 +47,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy.stats import t as student_t
 
+from neurotrack.batch import loop_features
 from neurotrack.experiments.errors import SweepError
 from neurotrack.experiments.executor import DEFAULT_CHUNK, Runner, pack_tasks
 from neurotrack.experiments.tables import csv_text, float_text, run_rows
@@ -1148,6 +1149,9 @@ def run_benchmark(
     seconds: dict[str, float] = {}
     where = ""
     started = clock()
+    # One compiled loop for every controller and cell (numba compiles one per combination of
+    # the loop's optional features otherwise, some 40-50 s each on a cold cache).
+    features = loop_features(plan.scenario(cell, name) for name in names for cell in cells)
     for k, name in enumerate(names):
         owners = [
             (i, scenario_to_toml(plan.scenario(cell, name)), seeds) for i, cell in enumerate(cells)
@@ -1158,7 +1162,7 @@ def run_benchmark(
             on_start(name, len(cells) * int(seeds.size))
         with Runner(workers, cluster, connect_timeout, threads) as runner:
             where = where or runner.describe(len(tasks))
-            for index, outputs in runner.run(tasks, None):
+            for index, outputs in runner.run(tasks, None, features):
                 for piece, output in zip(tasks[index], outputs, strict=True):
                     rows = slice(piece.start, piece.start + len(piece.seeds))
                     if not np.array_equal(output["seeds"], seeds[rows]):

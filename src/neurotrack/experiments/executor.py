@@ -37,6 +37,7 @@ import numpy as np
 from neurotrack.batch import simulate_batch
 from neurotrack.experiments.errors import SweepError, WorkerError
 from neurotrack.layout import N_COLUMNS
+from neurotrack.loop import LoopFeatures
 from neurotrack.scenario import Scenario, StabilityWarning, validate_scenario
 
 DEFAULT_CHUNK = 256
@@ -58,6 +59,7 @@ def run_pieces(
     pieces: Sequence[tuple[str, np.ndarray]],
     keep_every: int | None = None,
     threads: int | None = None,
+    features: LoopFeatures | None = None,
 ) -> list[dict[str, np.ndarray | None]]:
     """Run one task: :func:`neurotrack.batch.simulate_batch` on each piece.
 
@@ -74,6 +76,9 @@ def run_pieces(
         Keep every k-th row of each run's position error and NEES.
     threads : int, optional
         numba threads for each batch (default: all cores).
+    features : neurotrack.loop.LoopFeatures, optional
+        The loop features of the whole command's scenarios, so that every task compiles the
+        same loop (:func:`neurotrack.batch.loop_features`).
 
     Returns
     -------
@@ -85,7 +90,11 @@ def run_pieces(
     for text, seeds in pieces:
         seeds = np.asarray(seeds, dtype=np.int64)
         batch = simulate_batch(
-            _scenario_from_toml(text), seeds=seeds, keep_every=keep_every, threads=threads
+            _scenario_from_toml(text),
+            seeds=seeds,
+            keep_every=keep_every,
+            threads=threads,
+            features=features,
         )
         if not np.array_equal(batch.seeds, seeds):
             raise RuntimeError("simulate_batch returned other seeds than asked for")
@@ -386,21 +395,28 @@ class Runner:
         return "in this process" if n <= 1 else f"on {n} worker processes"
 
     def run(
-        self, tasks: Sequence[list[Piece]], keep_every: int | None
+        self,
+        tasks: Sequence[list[Piece]],
+        keep_every: int | None,
+        features: LoopFeatures | None = None,
     ) -> Iterator[tuple[int, list[dict]]]:
-        """Run each task's pieces (:func:`run_pieces`); yield (task index, outputs)."""
+        """Run each task's pieces (:func:`run_pieces`); yield (task index, outputs).
+
+        ``features``: the loop features of all the command's scenarios
+        (:func:`neurotrack.batch.loop_features`), so that one compiled loop serves them.
+        """
         payloads = [[(p.text, p.seeds) for p in task] for task in tasks]
         if self._client is not None:
-            yield from self._run_dask(payloads, keep_every)
+            yield from self._run_dask(payloads, keep_every, features)
             return
         n_proc = min(self.workers, len(payloads))
         if n_proc <= 1:
             for i, payload in enumerate(payloads):
-                yield i, run_pieces(payload, keep_every, self.threads)
+                yield i, run_pieces(payload, keep_every, self.threads, features)
             return
-        yield from self._run_pool(payloads, keep_every, n_proc)
+        yield from self._run_pool(payloads, keep_every, n_proc, features)
 
-    def _run_pool(self, payloads, keep_every, n_proc):
+    def _run_pool(self, payloads, keep_every, n_proc, features):
         # One numba thread pool per process: share the cores among the processes.
         threads = self.threads or max(1, _cpu_count() // n_proc)
         self._pool = ProcessPoolExecutor(
@@ -410,7 +426,7 @@ class Runner:
             initargs=(os.getpid(),),
         )
         index = {
-            self._pool.submit(run_pieces, payload, keep_every, threads): i
+            self._pool.submit(run_pieces, payload, keep_every, threads, features): i
             for i, payload in enumerate(payloads)
         }
         for future in as_completed(index):
@@ -420,7 +436,7 @@ class Runner:
                 raise WorkerError("a worker process died (out of memory, or killed)") from None
             yield index[future], result
 
-    def _run_dask(self, payloads, keep_every):
+    def _run_dask(self, payloads, keep_every, features):
         # Dask is an optional extra (neurotrack[cluster]); connect() has imported it.
         from dask.distributed import as_completed as dask_as_completed
 
@@ -432,6 +448,7 @@ class Runner:
                 payload,
                 keep_every,
                 self.threads,
+                features,
                 key=f"neurotrack-{token}-{i}",
                 pure=False,
             )

@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from neurotrack.atomic import write_atomic
+from neurotrack.batch import loop_features
 from neurotrack.experiments.errors import SweepError
 from neurotrack.experiments.executor import (
     DEFAULT_CHUNK,
@@ -798,7 +799,9 @@ def run_sweep(
         if on_start is not None:
             on_start(len(todo), skipped, where)
         pending: dict[int, dict[int, dict]] = {c.index: {} for c in todo}
-        for i, outputs in runner.run(tasks, None):
+        # One compiled loop for the whole grid, whatever features its cells turn on.
+        features = loop_features(c.scenario for c in todo)
+        for i, outputs in runner.run(tasks, None, features):
             for piece, output in zip(tasks[i], outputs, strict=True):
                 parts = pending[piece.owner]
                 parts[piece.start] = output

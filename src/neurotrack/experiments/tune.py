@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from neurotrack.batch import simulate_batch
+from neurotrack.batch import loop_features, simulate_batch
 from neurotrack.errors import InputError, RunError
 from neurotrack.experiments.benchmark import Interval, t_interval
 from neurotrack.experiments.tables import csv_text, float_text
@@ -566,8 +566,11 @@ def evaluate(
     """
     columns = [METRIC_INDEX[m] for m in spec.metrics]
     parts, diverged = [], 0
-    for cell in spec.cells:
-        batch = simulate_batch(tuned_scenario(spec, values, base=cell), seeds=seeds)
+    scenarios = [tuned_scenario(spec, values, base=cell) for cell in spec.cells]
+    # One compiled loop for all the cells, whatever features each turns on.
+    features = loop_features(scenarios)
+    for scenario in scenarios:
+        batch = simulate_batch(scenario, seeds=seeds, features=features)
         out = batch.metrics[:, columns].copy()
         out[batch.diverged] = np.nan
         parts.append(out)
