@@ -39,6 +39,16 @@ def rate(overrides: dict, steps: int, repeats: int = 5) -> float:
     return n_steps / best
 
 
+def best(fn, repeats: int) -> float:
+    """Best wall time of ``fn()`` over the repeats, in s."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
 def cpu_model() -> str:
     try:
         with open("/proc/cpuinfo") as fh:

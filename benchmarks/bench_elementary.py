@@ -19,10 +19,9 @@ import argparse
 import math
 import os
 import platform
-import time
 
 import numpy as np
-from bench_core import cpu_model
+from bench_core import best, cpu_model
 from numba import njit
 
 from neurotrack import elementary as el
@@ -106,16 +105,6 @@ def libm_atan2_dependent(n, x):
     for _ in range(n):
         x = math.atan2(x, 0.7) + 0.3
     return x
-
-
-def best(fn, repeats: int) -> float:
-    """Best wall time of ``fn()`` over the repeats, in s."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:

@@ -15,10 +15,9 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import time
 
 import numpy as np
-from bench_core import cpu_model
+from bench_core import best, cpu_model
 from numba import njit
 
 from neurotrack import rng
@@ -61,16 +60,6 @@ def numba_double(generator, n):
 def seed_many(first_seed, n_seeds, keys, states):
     for seed in range(first_seed, first_seed + n_seeds):
         rng.seed_streams(seed, keys, states)
-
-
-def best(fn, repeats: int) -> float:
-    """Best wall time of ``fn()`` over the repeats, in s."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def fresh_states(seed: int) -> np.ndarray:
