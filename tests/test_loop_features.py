@@ -13,7 +13,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from neurotrack.batch import loop_features, run_batch
+from neurotrack.batch import loop_features, run_batch, simulate_batch
+from neurotrack.errors import InputError
 from neurotrack.experiments.benchmark import load_suite, plan_benchmark, run_benchmark
 from neurotrack.layout import N_COLUMNS
 from neurotrack.loop import (
@@ -106,6 +107,17 @@ def test_loop_features_are_the_union_of_the_scenarios():
     assert loop_features([report, pursuit]) == LoopFeatures(pursuit=True)
     assert loop_features([pursuit, faults]) == LoopFeatures(replay=True, pursuit=True, resets=True)
     assert loop_features([]) == LoopFeatures()
+
+
+@pytest.mark.parametrize("bad", [{"pursuit": True}, (True, False, False, False, False), "lqr"])
+def test_features_that_are_not_loop_features_are_refused(bad):
+    scenario = load_scenario("report", overrides={"sim.duration": 0.1})
+    for run in (
+        lambda: simulate(scenario, features=bad),
+        lambda: simulate_batch(scenario, n_runs=2, features=bad),
+    ):
+        with pytest.raises(InputError, match="features must be a neurotrack.loop.LoopFeatures"):
+            run()
 
 
 def test_a_run_given_more_features_gives_the_same_record():

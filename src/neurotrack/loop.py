@@ -54,6 +54,7 @@ from neurotrack.control.lqr import GainSchedule, lqr_law
 from neurotrack.control.pure_pursuit import pursuit_command
 from neurotrack.control.torque import lyapunov_v2, torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
+from neurotrack.errors import InputError
 from neurotrack.estimation.linalg import cholesky3
 from neurotrack.estimation.timing import (
     new_buffers,
@@ -1295,10 +1296,22 @@ class LoopFeatures(NamedTuple):
     resets: bool = False  # estimator.gate_reset > 0
 
     def union(self, other: LoopFeatures | None) -> LoopFeatures:
-        """The features that this or ``other`` (None: none) uses."""
+        """The features that this or ``other`` (None: none) uses.
+
+        Raises
+        ------
+        neurotrack.errors.InputError
+            ``other`` is neither a LoopFeatures nor None (the ``features`` argument of
+            ``simulate`` and ``simulate_batch``).
+        """
         if other is None:
             return self
-        return LoopFeatures(*(a or b for a, b in zip(self, other, strict=True)))
+        if not isinstance(other, LoopFeatures):
+            raise InputError(
+                "features must be a neurotrack.loop.LoopFeatures (see "
+                f"neurotrack.batch.loop_features) or None, got {type(other).__name__}"
+            )
+        return LoopFeatures(*(bool(a or b) for a, b in zip(self, other, strict=True)))
 
 
 def features_of(inputs) -> LoopFeatures:
