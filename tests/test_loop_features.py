@@ -107,6 +107,9 @@ def test_loop_features_are_the_union_of_the_scenarios():
     assert loop_features([report, pursuit]) == LoopFeatures(pursuit=True)
     assert loop_features([pursuit, faults]) == LoopFeatures(replay=True, pursuit=True, resets=True)
     assert loop_features([]) == LoopFeatures()
+    # A MuJoCo scenario's features, without its robot built (the plant has none).
+    on_mujoco = load_scenario("faults", overrides={"plant.kind": "mujoco"})
+    assert loop_features([on_mujoco]) == loop_features([faults])
 
 
 @pytest.mark.parametrize("bad", [{"pursuit": True}, (True, False, False, False, False), "lqr"])

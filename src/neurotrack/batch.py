@@ -282,6 +282,11 @@ def loop_features(scenarios: Iterable[Scenario]) -> LoopFeatures:
     """
     used = LoopFeatures()
     for scenario in scenarios:
+        if scenario.plant.kind != "ideal":
+            # No feature depends on the plant: lowered as on the ideal plant, a MuJoCo
+            # scenario needs no robot built (kernel_inputs asks for one).
+            ideal = scenario.plant.model_copy(update={"kind": "ideal"})
+            scenario = scenario.model_copy(update={"plant": ideal})
         inputs, _ = kernel_inputs(scenario, draw=False)
         used = used.union(features_of(inputs))
     return used
