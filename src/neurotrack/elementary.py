@@ -1,11 +1,11 @@
 """sin, cos, exp and atan2 without branches (fdlibm's algorithms), for loops over lanes.
 
 These are the elementary functions that issue 16 asks for, for a batch that advances several
-robots in the lanes of one vector: plain arithmetic that numba inlines, with the cases chosen
-by selects instead of branches.  LLVM vectorises a loop over :func:`sincos` or :func:`exp`
-(``tests/test_elementary.py`` looks for packed multiplies in its machine code).  It does not
-vectorise a loop over :func:`atan2` unless ``x`` is a compile-time constant, although it has
-no branch either; why was not found.
+robots in the lanes of one vector: plain arithmetic, small enough for LLVM to inline into its
+callers, with the cases chosen by selects instead of branches.  LLVM vectorises a loop over
+:func:`sincos` or :func:`exp` (``tests/test_elementary.py`` looks for packed multiplies in its
+machine code).  It does not vectorise a loop over :func:`atan2` unless ``x`` is a
+compile-time constant, although it has no branch either; why was not found.
 
 **The closed loop does not use them yet**, and should not until it runs robots in lanes.
 A robot's step is a chain of dependent operations, so what counts there is each call's
@@ -222,6 +222,8 @@ def cos(x):
     return sincos(x)[1]
 
 
+# error_model="numpy": no check for a division by zero (which cannot happen here), whose branch
+# to raising keeps LLVM from vectorising a loop over the function.
 @njit(cache=True, error_model="numpy")
 def exp(x):
     """e^x, within 1 ulp of the C library's over the whole double range.
@@ -268,6 +270,7 @@ def _atan_base(low, mid, swap, negative_x, part):
     return (past_half_pi if swap else from_pi) if negative_x else (from_half_pi if swap else direct)
 
 
+# error_model="numpy": as for exp.
 @njit(cache=True, error_model="numpy")
 def atan2(y, x):
     """The angle of the point (x, y), in [-pi, pi] (rad).
