@@ -99,6 +99,22 @@ def test_union_is_each_features_or(a, b):
     assert LoopFeatures(*a).union(None) == LoopFeatures(*a)
 
 
+@given(st.tuples(*[st.booleans()] * 5))
+def test_the_loops_arguments_are_true_for_the_features_used_and_none_for_the_others(a):
+    arguments = LoopFeatures(*a).arguments()
+    assert len(arguments) == len(a)
+    assert all(arg is (True if used else None) for arg, used in zip(arguments, a, strict=True))
+
+
+def test_stretch_arguments_give_the_priors_when_a_feature_asks_for_the_replay():
+    inputs, noise = kernel_inputs(load_scenario("report"))
+    state = initial_state(inputs, noise, 1, np.empty(0))
+    assert stretch_arguments(inputs, state) == (None, None, None, None, None)
+    priors, *flags = stretch_arguments(inputs, state, LoopFeatures(replay=True, lqr=True))
+    assert priors[0] is state.prior and priors[1] is state.tau_history
+    assert flags == [None, True, None, None]
+
+
 def test_loop_features_are_the_union_of_the_scenarios():
     report = load_scenario("report")
     pursuit = load_scenario("report", overrides={"controller.kind": "pure_pursuit"})

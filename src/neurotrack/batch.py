@@ -151,7 +151,7 @@ def run_batch(
         only into the batch that needs it (:func:`neurotrack.loop.run_stretch`).
     pursuit, lqr, encoders, resets : bool or None
         The features the runs use, passed on to :func:`neurotrack.loop.run_stretch`
-        (:func:`neurotrack.loop.feature_flags`).
+        (:meth:`neurotrack.loop.LoopFeatures.arguments`).
     v0, w0, settling_tolerance : float
         For :func:`neurotrack.metrics.metrics_start`.
     keep_every : int
@@ -377,7 +377,7 @@ def simulate_batch(
     if threads is not None:
         set_num_threads(int(threads))
     try:
-        flags = tuple(True if used else None for used in features_of(inputs).union(features))
+        flags = features_of(inputs).union(features).arguments()
         run_batch(*inputs, seeds, *flags, *settings, metrics, diverged, position_error, nees)
     finally:
         set_num_threads(previous)

@@ -1313,6 +1313,17 @@ class LoopFeatures(NamedTuple):
             )
         return LoopFeatures(*(bool(a or b) for a, b in zip(self, other, strict=True)))
 
+    def arguments(self) -> tuple:
+        """The features as :func:`run_stretch` and ``neurotrack.batch.run_batch`` take them.
+
+        Returns
+        -------
+        tuple of 5 (True or None)
+            True for each feature used, None for each not: numba prunes the code of a
+            None argument, so a loop compiles only the features it is given.
+        """
+        return tuple(True if used else None for used in self)
+
 
 def features_of(inputs) -> LoopFeatures:
     """The features a run uses.
@@ -1349,8 +1360,7 @@ def feature_flags(inputs, also: LoopFeatures | None = None):
         True for each of pure pursuit, the LQR law, the encoders + gyro sensor and the gate
         reset that the run (or ``also``) uses, else None.
     """
-    used = features_of(inputs).union(also)
-    return tuple(True if u else None for u in used[1:])
+    return features_of(inputs).union(also).arguments()[1:]
 
 
 def stretch_arguments(inputs, state, also: LoopFeatures | None = None):
@@ -1371,6 +1381,6 @@ def stretch_arguments(inputs, state, also: LoopFeatures | None = None):
         With ``also.replay`` and a run that does not refilter, ``priors`` is the run's
         (empty) priors: the loop compiled with the replay never reads them.
     """
-    used = features_of(inputs).union(also)
-    priors = (state.prior, state.tau_history) if used.replay else None
-    return (priors, *feature_flags(inputs, also))
+    replay, *flags = features_of(inputs).union(also).arguments()
+    priors = (state.prior, state.tau_history) if replay else None
+    return (priors, *flags)
