@@ -5,10 +5,11 @@ row, in the order ``draw_noise`` draws them."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from neurotrack.scenario import SEED_LIMIT
+from neurotrack.scenario import SEED_LIMIT, load_scenario
 from neurotrack.sensors import (
     S_POSE,
     S_POSE_FAULTS,
@@ -20,6 +21,7 @@ from neurotrack.sensors import (
     noise_generators,
     seed_noise,
 )
+from neurotrack.simulate import simulate
 
 
 def _state(generator) -> tuple[int, int]:
@@ -50,3 +52,22 @@ def test_step_draws_are_the_rows_of_draw_noise():
         assert np.array_equal(process[0], reference.process[k])
         assert np.array_equal(pose[0], reference.pose[k])
         assert np.array_equal(faults[0], reference.pose_faults[k])
+
+
+@pytest.mark.parametrize("preset", ["report", "encoders"])
+def test_a_sensor_without_faults_runs_as_one_whose_fault_draws_never_fire(preset):
+    # The loop does not draw the fault numbers of a sensor whose dropout and outlier
+    # probabilities are 0; with probabilities of 1e-300 it draws them, and (short of a
+    # draw of exactly 0) none fires. The two records are the same bit for bit only if the
+    # skipped draws leave every other number and the reading of each sensor as they were.
+    never = {
+        f"sensors.{sensor}_{fault}": 1e-300
+        for sensor in ("twist", "pose")
+        for fault in ("dropout", "outlier_probability")
+    }
+    faultless = simulate(load_scenario(preset)).data
+    drawn = simulate(load_scenario(preset, overrides=never)).data
+    assert np.array_equal(faultless, drawn, equal_nan=True)
+    # The fault draws are read: probabilities that fire change the record.
+    fired = simulate(load_scenario(preset, overrides={"sensors.pose_dropout": 0.5})).data
+    assert not np.array_equal(faultless, fired, equal_nan=True)

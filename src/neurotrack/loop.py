@@ -838,11 +838,11 @@ def initial_state(inputs, noise, keep, metrics):
             np.empty((1, 2)),
             np.empty((1, 2)),
             np.empty((1, 3)),
-            np.empty((1, 4)),
-            np.empty((1, 5)),
+            np.zeros((1, 4)),  # the fault draws: zeros when not drawn (run_stretch)
+            np.zeros((1, 5)),
             np.empty((1, 2)),
             np.empty((1, 3)),
-            np.empty((1, 5)),
+            np.zeros((1, 5)),
             np.empty((1, 1)),
         ),
     )
@@ -933,6 +933,12 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
     # ``neurotrack.sensors.draw_noise`` and a seed means the same noise as NumPy's.
     noise = state.noise
     jittered = twist_sensor.jitter > 0 or pose_sensor.jitter > 0
+    # A sensor that loses no reading and makes no outlier compares its fault draws with
+    # probabilities of 0 only, which no draw passes: they are not drawn (their scratch holds
+    # zeros), and since every stream is its own, no other draw moves.
+    twist_faulty = twist_sensor.dropout > 0.0 or twist_sensor.outlier_probability > 0.0
+    pose_faulty = pose_sensor.dropout > 0.0 or pose_sensor.outlier_probability > 0.0
+    wheels_faulty = wheels.dropout > 0.0 or wheels.outlier_probability > 0.0
     pose_new, pose_cov_new, sig, sig_f, work3 = state.scratch[:5]
     draw_process, draw_twist, draw_pose, draw_twist_f, draw_pose_f = state.scratch[5:10]
     jitters, draw_wheel, draw_walk = state.scratch[10], state.scratch[11:13], state.scratch[13]
@@ -1006,8 +1012,10 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
                 truth[0, i] = z[i]
             draw_normals(noise, S_TWIST, draw_twist)
             draw_normals(noise, S_POSE, draw_pose)
-            draw_uniforms(noise, S_TWIST_FAULTS, draw_twist_f)
-            draw_uniforms(noise, S_POSE_FAULTS, draw_pose_f)
+            if twist_faulty:
+                draw_uniforms(noise, S_TWIST_FAULTS, draw_twist_f)
+            if pose_faulty:
+                draw_uniforms(noise, S_POSE_FAULTS, draw_pose_f)
             if jittered:
                 draw_uniforms(noise, S_JITTER, jitters)
             if filtering and k > 0:
@@ -1038,7 +1046,8 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
                     draw_normals(noise, S_BIAS_WALK, draw_walk)
                     wheels_advance(wheel, z[3], z[4], dt, draw_walk[0, 0], wheels)
                 draw_normals(noise, S_WHEEL, draw_wheel[0])
-                draw_uniforms(noise, S_WHEEL_FAULTS, draw_wheel[1])
+                if wheels_faulty:
+                    draw_uniforms(noise, S_WHEEL_FAULTS, draw_wheel[1])
                 take_wheel_reading(
                     twist_buf, k, twist_sensor, wheels, wheel, z[4], draw_wheel, est.kf_b, tau, dt,
                     jit_twist, 0,
