@@ -29,8 +29,10 @@ from neurotrack.scenario import load_scenario
 from neurotrack.simulate import simulate
 
 # Every feature compiled in (one more signature of the loop, shared by the cases below).
-ALL_ON = (True, True, True, True)
+ALL_ON = (True, True, True, True, True)
 RESETS = {"estimator.gate_probability": 0.5, "estimator.gate_reset": 2}
+# A LoopFeatures' fields, each on or off.
+FLAGS = st.tuples(*[st.booleans()] * len(LoopFeatures._fields))
 
 
 def _record(scenario, flags=None):
@@ -47,12 +49,14 @@ def _record(scenario, flags=None):
 @pytest.mark.parametrize(
     ("preset", "overrides", "uses"),
     [
-        ("report", {}, (None, None, None, None)),
+        ("report", {}, (None, None, None, None, None)),
         # A gate that rejects half the good readings: its resets fire (see the test below).
-        ("report", RESETS, (None, None, None, True)),
-        ("encoders", {}, (None, None, True, None)),
-        ("report", {"controller.kind": "pure_pursuit"}, (True, None, None, None)),
-        ("report", {"controller.kind": "lqr"}, (None, True, None, None)),
+        ("report", RESETS, (None, None, None, True, None)),
+        ("encoders", {}, (None, None, True, None, None)),
+        ("report", {"controller.kind": "pure_pursuit"}, (True, None, None, None, None)),
+        ("report", {"controller.kind": "lqr"}, (None, True, None, None, None)),
+        # The EKF's predict and update, and the gate reset's second update through it.
+        ("report", {"estimator.kind": "ekf", **RESETS}, (None, None, None, True, True)),
     ],
 )
 def test_the_loop_without_the_unused_features_gives_the_full_loops_record(preset, overrides, uses):
@@ -81,25 +85,26 @@ def test_the_gate_reset_case_resets_its_gates():
         ("report", {"controller.kind": "lqr"}),
         ("encoders", {}),
         ("report", {"estimator.gate_reset": 3}),
+        ("report", {"estimator.kind": "ekf"}),
     ],
 )
 def test_a_loop_without_a_feature_refuses_a_run_that_uses_it(preset, overrides):
     scenario = load_scenario(preset, overrides={"sim.duration": 0.5, **overrides})
     with pytest.raises(ValueError, match="turned off"):
-        _record(scenario, (None, None, None, None))
+        _record(scenario, (None, None, None, None, None))
 
 
 # --- a command's runs share one compiled loop -------------------------------------------------
 
 
-@given(st.tuples(*[st.booleans()] * 5), st.tuples(*[st.booleans()] * 5))
+@given(FLAGS, FLAGS)
 def test_union_is_each_features_or(a, b):
     union = LoopFeatures(*a).union(LoopFeatures(*b))
     assert union == LoopFeatures(*(x or y for x, y in zip(a, b, strict=True)))
     assert LoopFeatures(*a).union(None) == LoopFeatures(*a)
 
 
-@given(st.tuples(*[st.booleans()] * 5))
+@given(FLAGS)
 def test_the_loops_arguments_are_true_for_the_features_used_and_none_for_the_others(a):
     arguments = LoopFeatures(*a).arguments()
     assert len(arguments) == len(a)
@@ -109,10 +114,10 @@ def test_the_loops_arguments_are_true_for_the_features_used_and_none_for_the_oth
 def test_stretch_arguments_give_the_priors_when_a_feature_asks_for_the_replay():
     inputs, noise = kernel_inputs(load_scenario("report"))
     state = initial_state(inputs, noise, 1, np.empty(0))
-    assert stretch_arguments(inputs, state) == (None, None, None, None, None)
+    assert stretch_arguments(inputs, state) == (None, None, None, None, None, None)
     priors, *flags = stretch_arguments(inputs, state, LoopFeatures(replay=True, lqr=True))
     assert priors[0] is state.prior and priors[1] is state.tau_history
-    assert flags == [None, True, None, None]
+    assert flags == [None, True, None, None, None]
 
 
 def test_loop_features_are_the_union_of_the_scenarios():
@@ -142,7 +147,7 @@ def test_features_that_are_not_loop_features_are_refused(bad):
 def test_a_run_given_more_features_gives_the_same_record():
     # The features a run does not use only make its loop larger; the run skips them.
     scenario = load_scenario("report", overrides={"sim.duration": 3.0})
-    more = LoopFeatures(pursuit=True, lqr=True, encoders=True, resets=True)
+    more = LoopFeatures(pursuit=True, lqr=True, encoders=True, resets=True, ekf=True)
     own, larger = simulate(scenario).data, simulate(scenario, features=more).data
     assert np.array_equal(own, larger, equal_nan=True)
 

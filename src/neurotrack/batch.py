@@ -126,6 +126,7 @@ def run_batch(
     lqr,
     encoders,
     resets,
+    ekf,
     v0,
     w0,
     settling_tolerance,
@@ -149,7 +150,7 @@ def run_batch(
     replays : bool or None
         True with ``estimator.lag_handling = "refilter"``, else None: the replay is compiled
         only into the batch that needs it (:func:`neurotrack.loop.run_stretch`).
-    pursuit, lqr, encoders, resets : bool or None
+    pursuit, lqr, encoders, resets, ekf : bool or None
         The features the runs use, passed on to :func:`neurotrack.loop.run_stretch`
         (:meth:`neurotrack.loop.LoopFeatures.arguments`).
     v0, w0, settling_tolerance : float
@@ -193,12 +194,12 @@ def run_batch(
         k0, resume = np.int64(0), np.bool_(False)
         if replays is None:
             _, rows = run_stretch(
-                inputs, log, state, k0, resume, None, pursuit, lqr, encoders, resets
+                inputs, log, state, k0, resume, None, pursuit, lqr, encoders, resets, ekf
             )
         else:
             priors = (state.prior, state.tau_history)
             _, rows = run_stretch(
-                inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, resets
+                inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, resets, ekf
             )
         if rows < n_rows:
             diverged[i] = True

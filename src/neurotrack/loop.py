@@ -19,7 +19,7 @@ atomic round trip each, so :func:`run_stretch` first lends itself its inputs, st
 log (``neurotrack.lend``): the same data with no reference counted.
 
 Compiling the loop is most of a first run's time, so the features a run may not use (the
-replay, pure pursuit, LQR, the encoders + gyro sensor, the gate reset) are arguments of
+replay, pure pursuit, LQR, the encoders + gyro sensor, the gate reset, the EKF) are arguments of
 :func:`run_stretch` that are None when the run does not use them, handed down as plain
 arguments to the inlined steps that branch on them: numba prunes a branch on a None
 argument before typing it, so that loop compiles none of their code
@@ -125,6 +125,7 @@ from neurotrack.model import dynamics_rhs, saturate_torques, unicycle_rates
 from neurotrack.params import (
     BIOINSPIRED,
     DYNAMIC,
+    EKF,
     ENCODERS_GYRO,
     EULER,
     EXTERNAL,
@@ -850,7 +851,7 @@ def initial_state(inputs, noise, keep, metrics):
 
 # nogil: runs on the MuJoCo plant, one model each, run side by side in threads.
 @njit(cache=True, nogil=True)
-def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, resets):
+def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, resets, ekf):
     """The closed-loop time loop from step ``k0``; fills ``log`` row by row.
 
     Per step k: predict the filters from k-1 (KF with the torque the computer commanded,
@@ -883,11 +884,11 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
         ``(state.prior, state.tau_history)`` with ``estimator.lag_handling = "refilter"``,
         else None: numba compiles the replay only into the loop that is given one, so a run
         that never refilters does not wait for it.
-    pursuit, lqr, encoders, resets : bool or None
-        True for each of pure pursuit, the LQR law, the encoders + gyro sensor and the
-        gate reset (``estimator.gate_reset`` > 0) that the run uses, else None: like the
-        replay, each is compiled only into the loops that use it.
-        :func:`stretch_arguments` gives ``priors`` and these four for a run.
+    pursuit, lqr, encoders, resets, ekf : bool or None
+        True for each of pure pursuit, the LQR law, the encoders + gyro sensor, the gate
+        reset (``estimator.gate_reset`` > 0) and the EKF that the run uses, else None: like
+        the replay, each is compiled only into the loops that use it.
+        :func:`stretch_arguments` gives ``priors`` and these five for a run.
 
     Returns
     -------
@@ -926,6 +927,7 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
         or (gains.kind == LQR and lqr is None)
         or (wheels_on and encoders is None)
         or (est.gate_reset > 0 and resets is None)
+        or (est.kind == EKF and ekf is None)
     ):
         raise ValueError("run_stretch: a feature of the run is turned off (stretch_arguments)")
     # The step's random numbers, drawn from the run's streams at each step (row 0): every
@@ -1033,6 +1035,7 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
                     tau,
                     work,
                     encoders,
+                    ekf,
                 )
             else:
                 repairs = 0
@@ -1088,6 +1091,7 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
                 work,
                 encoders,
                 resets,
+                ekf,
             )
             repairs += more_repairs
             if encoders is not None and wheels_on and got_twist:
@@ -1303,6 +1307,7 @@ class LoopFeatures(NamedTuple):
     lqr: bool = False  # the LQR law
     encoders: bool = False  # the encoders + gyro twist sensor
     resets: bool = False  # estimator.gate_reset > 0
+    ekf: bool = False  # an EKF on the pose (estimator.kind = "ekf")
 
     def union(self, other: LoopFeatures | None) -> LoopFeatures:
         """The features that this or ``other`` (None: none) uses.
@@ -1327,7 +1332,7 @@ class LoopFeatures(NamedTuple):
 
         Returns
         -------
-        tuple of 5 (True or None)
+        tuple of 6 (True or None)
             True for each feature used, None for each not: numba prunes the code of a
             None argument, so a loop compiles only the features it is given.
         """
@@ -1351,11 +1356,12 @@ def features_of(inputs) -> LoopFeatures:
         lqr=bool(inputs.gains.kind == LQR),
         encoders=bool(inputs.wheels.kind == ENCODERS_GYRO),
         resets=bool(inputs.est.gate_reset > 0),
+        ekf=bool(inputs.est.kind == EKF),
     )
 
 
 def feature_flags(inputs, also: LoopFeatures | None = None):
-    """The ``pursuit, lqr, encoders, resets`` arguments of :func:`run_stretch` for a run.
+    """The ``pursuit, lqr, encoders, resets, ekf`` arguments of :func:`run_stretch` for a run.
 
     Parameters
     ----------
@@ -1365,9 +1371,9 @@ def feature_flags(inputs, also: LoopFeatures | None = None):
 
     Returns
     -------
-    tuple of 4 (True or None)
-        True for each of pure pursuit, the LQR law, the encoders + gyro sensor and the gate
-        reset that the run (or ``also``) uses, else None.
+    tuple of 5 (True or None)
+        True for each of pure pursuit, the LQR law, the encoders + gyro sensor, the gate
+        reset and the EKF that the run (or ``also``) uses, else None.
     """
     return features_of(inputs).union(also).arguments()[1:]
 
@@ -1386,7 +1392,8 @@ def stretch_arguments(inputs, state, also: LoopFeatures | None = None):
     Returns
     -------
     tuple
-        (priors: tuple of ndarray or None, pursuit, lqr, encoders, resets: True or None).
+        (priors: tuple of ndarray or None, pursuit, lqr, encoders, resets, ekf: True or
+        None).
         With ``also.replay`` and a run that does not refilter, ``priors`` is the run's
         (empty) priors: the loop compiled with the replay never reads them.
     """

@@ -377,6 +377,7 @@ class Tracker:
                 self._tau,
                 self._work,
                 self._features[2],
+                self._features[4],
             )
             self._step += 1
             self._commanded = None

@@ -219,6 +219,7 @@ def predict_filters(
     tau,
     work,
     encoders,
+    ekf,
 ):
     """One step of the filters' predict, k-1 → k, report eqs. (3), (4), (10)-(17), (43).
 
@@ -247,6 +248,9 @@ def predict_filters(
         None when the twist sensor is not the encoders + gyro (``est.wheel_filter``): its
         filter is then not compiled (numba prunes a branch on a None argument before
         typing it; the caller passes None down as an argument, not in a tuple).
+    ekf : bool or None
+        None when no run of the loop has an EKF on the pose (``est.kind``): the EKF is then
+        not compiled, the same way.
 
     Returns
     -------
@@ -272,7 +276,11 @@ def predict_filters(
     if adaptive_q:
         input_noise_cov(pose_hat[2], v_in, w_in, dt, motion, est.pose_q_input, est.pose_q, q_pose)
     repairs = 0
-    if ukf:
+    if ekf is not None and not ukf:
+        ekf_predict(
+            pose_hat, pose_cov, v_in, w_in, dt, motion, q_pose, pose_new, pose_cov_new, work3
+        )
+    else:
         repairs += ukf_predict(
             pose_hat,
             pose_cov,
@@ -289,10 +297,6 @@ def predict_filters(
             sig,
             sig_f,
             work3,
-        )
-    else:
-        ekf_predict(
-            pose_hat, pose_cov, v_in, w_in, dt, motion, q_pose, pose_new, pose_cov_new, work3
         )
     pose_hat[:] = pose_new
     pose_cov[:, :] = pose_cov_new
@@ -374,7 +378,7 @@ def _force_twist(est, twist_hat, twist_cov, reading):
 
 
 @njit(cache=True, inline="always")
-def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work, resets):
+def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work, resets, ekf):
     """Fuse a pose reading [x, y, θ]: the UKF update (18)-(24) or the EKF's (H = I), gated
     on its NIS.
 
@@ -392,34 +396,42 @@ def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work, resets):
         As for :func:`predict_filters`.
     resets : bool or None
         As for :func:`fuse_twist`.
+    ekf : bool or None
+        As for :func:`predict_filters`.
 
     Returns
     -------
     tuple
         (NIS, accepted by the gate, fused through a reset, covariance repairs).
     """
-    nis, ok, repairs = _pose_update(est, ukf, pose_hat, pose_cov, reading, est.gate_pose, work)
+    gate = est.gate_pose
+    nis, ok, repairs = _pose_update(est, ukf, pose_hat, pose_cov, reading, gate, work, ekf)
     if resets is None or ok or not force:
         return nis, ok, False, repairs
-    return nis, False, True, repairs + _force_pose(est, ukf, pose_hat, pose_cov, reading, work)
+    forced = _force_pose(est, ukf, pose_hat, pose_cov, reading, work, ekf)
+    return nis, False, True, repairs + forced
 
 
 @njit(cache=True)
-def _force_pose(est, ukf, pose_hat, pose_cov, reading, work):
+def _force_pose(est, ukf, pose_hat, pose_cov, reading, work, ekf):
     """A gate reset of the pose filter: its covariance grown by the initial one, the
     reading fused ungated; returns the covariance repairs."""
     for i in range(3):
         for j in range(3):
             pose_cov[i, j] += est.pose_cov0[i, j]
-    _, _, repairs = _pose_update(est, ukf, pose_hat, pose_cov, reading, math.inf, work)
+    _, _, repairs = _pose_update(est, ukf, pose_hat, pose_cov, reading, math.inf, work, ekf)
     return repairs
 
 
 @njit(cache=True, inline="always")
-def _pose_update(est, ukf, pose_hat, pose_cov, reading, gate, work):
+def _pose_update(est, ukf, pose_hat, pose_cov, reading, gate, work, ekf):
     pose_new, pose_cov_new, sig, _, work3 = work
     repairs = 0
-    if ukf:
+    if ekf is not None and not ukf:
+        nis, ok = identity_update(
+            pose_hat, pose_cov, reading, est.pose_r, ANGLE, gate, pose_new, pose_cov_new, work3
+        )
+    else:
         nis, ok, repairs = ukf_update(
             pose_hat,
             pose_cov,
@@ -433,10 +445,6 @@ def _pose_update(est, ukf, pose_hat, pose_cov, reading, gate, work):
             pose_cov_new,
             sig,
             work3,
-        )
-    else:
-        nis, ok = identity_update(
-            pose_hat, pose_cov, reading, est.pose_r, ANGLE, gate, pose_new, pose_cov_new, work3
         )
     pose_hat[:] = pose_new
     pose_cov[:, :] = pose_cov_new
@@ -494,7 +502,7 @@ def history_width(n_twist):
 
 @njit(cache=True, inline="always")
 def fuse_buffered(
-    row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing, work, encoders, resets
+    row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing, work, encoders, resets, ekf
 ):
     """Fuse one arrived reading of a buffer, keeping its gate decision for replays.
 
@@ -521,6 +529,8 @@ def fuse_buffered(
         As for :func:`predict_filters`.
     encoders, resets : bool or None
         As for :func:`fuse_twist` (with ``resets`` None, ``gate_reset`` must be 0).
+    ekf : bool or None
+        As for :func:`predict_filters`.
 
     Returns
     -------
@@ -535,7 +545,7 @@ def fuse_buffered(
     value = row[B_VALUE:]
     repairs = 0
     if is_pose:
-        nis, ok, forced, repairs = fuse_pose(est, ukf, mean, cov, value, force, work, resets)
+        nis, ok, forced, repairs = fuse_pose(est, ukf, mean, cov, value, force, work, resets, ekf)
     else:
         nis, ok, forced = fuse_twist(est, use_kf, mean, cov, value, force, encoders, resets)
     if not new:
@@ -550,7 +560,19 @@ def fuse_buffered(
 
 @njit(cache=True, inline="always")
 def fuse_stamp(
-    m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, timing, work, encoders, resets
+    m,
+    twist_buf,
+    pose_buf,
+    est,
+    use_kf,
+    ukf,
+    filters,
+    gate_reset,
+    timing,
+    work,
+    encoders,
+    resets,
+    ekf,
 ):
     """Fuse the readings stamped m that have arrived: the twist reading, then the pose's.
 
@@ -559,7 +581,7 @@ def fuse_stamp(
     m : int
         The stamp.
     twist_buf, pose_buf : ndarray, shape (B, BUFFER_WIDTH)
-    est, use_kf, ukf, gate_reset, timing, work, encoders, resets
+    est, use_kf, ukf, gate_reset, timing, work, encoders, resets, ekf
         As for :func:`fuse_buffered`.
     filters : tuple of ndarray
         (pose mean, pose covariance, twist mean, twist covariance).
@@ -578,7 +600,7 @@ def fuse_stamp(
     if row[B_STAMP] == m and row[B_STATE] >= ARRIVED:
         nis_twist, rej, rep = fuse_buffered(
             row, False, est, use_kf, ukf, twist_hat, twist_cov, gate_reset, timing, work,
-            encoders, resets,
+            encoders, resets, ekf,
         )  # fmt: skip
         rejected += rej
         repairs += rep
@@ -586,7 +608,7 @@ def fuse_stamp(
     if row[B_STAMP] == m and row[B_STATE] >= ARRIVED:
         nis_pose, rej, rep = fuse_buffered(
             row, True, est, use_kf, ukf, pose_hat, pose_cov, gate_reset, timing, work,
-            encoders, resets,
+            encoders, resets, ekf,
         )  # fmt: skip
         rejected += rej
         repairs += rep
@@ -595,7 +617,20 @@ def fuse_stamp(
 
 @njit(cache=True)
 def replay(
-    first, k, est, dt, flags, buffers, filters, q_pose, gate_reset, timing, work, encoders, resets
+    first,
+    k,
+    est,
+    dt,
+    flags,
+    buffers,
+    filters,
+    q_pose,
+    gate_reset,
+    timing,
+    work,
+    encoders,
+    resets,
+    ekf,
 ):
     """Run the filters again from their prior at step ``first`` to step k.
 
@@ -608,7 +643,7 @@ def replay(
     ----------
     first, k : int
         Steps; the history must hold the prior of ``first`` (``k - first`` < its rows).
-    est, dt, flags, buffers, filters, q_pose, gate_reset, timing, work, encoders, resets
+    est, dt, flags, buffers, filters, q_pose, gate_reset, timing, work, encoders, resets, ekf
         As for :func:`receive`.
 
     Returns
@@ -643,11 +678,12 @@ def replay(
                 inputs[(m - 1) % b],
                 work,
                 encoders,
+                ekf,
             )
             save_prior(prior, m % b, pose_hat, pose_cov, twist_hat, twist_cov)
         nt, npo, rej, rep = fuse_stamp(
             m, twist_buf, pose_buf, est, use_kf, ukf, filters, gate_reset, timing, work,
-            encoders, resets,
+            encoders, resets, ekf,
         )  # fmt: skip
         nis_twist = nt if math.isfinite(nt) else nis_twist
         nis_pose = npo if math.isfinite(npo) else nis_pose
@@ -708,6 +744,7 @@ def receive(
     work,
     encoders,
     resets,
+    ekf,
 ):
     """The readings that arrive at step k, fused as ``estimator.lag_handling`` says.
 
@@ -751,7 +788,7 @@ def receive(
         (twist, shape (2,); pose, shape (3,)): receive the last arriving reading of each.
     work : tuple of ndarray
         As for :func:`predict_filters`.
-    encoders, resets : bool or None
+    encoders, resets, ekf : bool or None
         As for :func:`fuse_buffered`.
 
     Returns
@@ -804,6 +841,7 @@ def receive(
             work,
             encoders,
             resets,
+            ekf,
         )
     elif filtering:
         # Also refilter's fusion when every reading arriving is of this step: replay(k, k)
@@ -815,7 +853,7 @@ def receive(
                 continue  # dropped as too old
             nis_twist, rej, _ = fuse_buffered(
                 row, False, est, use_kf, ukf, twist_hat, twist_cov, gate_reset, timing, work,
-                encoders, resets,
+                encoders, resets, ekf,
             )  # fmt: skip
             rejected += rej
         b = pose_buf.shape[0]
@@ -825,7 +863,7 @@ def receive(
                 continue
             nis_pose, rej, rep = fuse_buffered(
                 row, True, est, use_kf, ukf, pose_hat, pose_cov, gate_reset, timing, work,
-                encoders, resets,
+                encoders, resets, ekf,
             )  # fmt: skip
             rejected += rej
             repairs += rep
