@@ -55,7 +55,7 @@ from neurotrack.control.pure_pursuit import pursuit_command
 from neurotrack.control.torque import lyapunov_v2, torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
 from neurotrack.errors import InputError
-from neurotrack.estimation.linalg import cholesky3
+from neurotrack.estimation.linalg import cholesky3, copy_matrix
 from neurotrack.estimation.timing import (
     new_buffers,
     predict_filters,
@@ -795,7 +795,7 @@ def initial_state(inputs, noise, keep, metrics):
         # [v̂, ω̂, b̂_g]: the bias estimate starts at 0 with the initial bias's variance.
         twist_hat = np.array([twist_hat[0], twist_hat[1], 0.0])
         twist_cov = np.zeros((3, 3))
-        twist_cov[:2, :2] = est.twist_cov0
+        copy_matrix(twist_cov[:2, :2], est.twist_cov0)
         twist_cov[2, 2] = wheels.filter_bias0_var
         wheels_start(wheel, z[3], z[4], bias0, phase, wheels)
     ts, ps = inputs.twist_sensor, inputs.pose_sensor

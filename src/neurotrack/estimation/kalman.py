@@ -24,6 +24,8 @@ from numba import njit
 
 from neurotrack.control.tracking_error import wrap_angle
 from neurotrack.estimation.linalg import (
+    copy_matrix,
+    copy_vector,
     matmul,
     quadratic_form,
     spd_inverse,
@@ -230,8 +232,8 @@ def identity_update(x, p, z, r, angle, gate, x_out, p_out, work):
         for j in range(n):
             s[i, j] = p[i, j] + r[i, j]
     if not spd_inverse(s, s_inv, chol):
-        x_out[:] = x
-        p_out[:, :] = p
+        copy_vector(x_out, x)
+        copy_matrix(p_out, p)
         return math.nan, False
     y = chol[0]  # the factor is spent: its first row holds the innovation
     for i in range(n):
@@ -240,8 +242,8 @@ def identity_update(x, p, z, r, angle, gate, x_out, p_out, work):
         y[angle] = wrap_angle(y[angle])
     nis = quadratic_form(y, s_inv)
     if nis > gate:
-        x_out[:] = x
-        p_out[:, :] = p
+        copy_vector(x_out, x)
+        copy_matrix(p_out, p)
         return nis, False
     matmul(p, s_inv, k)
     for i in range(n):

@@ -11,6 +11,24 @@ import math
 from numba import njit
 
 
+# Copies as loops, not slice assignments (``dst[:] = src``): numba compiles a slice
+# assignment's broadcasting and its error message for each array type it meets, about 0.3 s
+# each of a cold start and 0.8 s more for the first (the message's string code).
+@njit(cache=True, inline="always")
+def copy_vector(dst, src):
+    """``dst[i] = src[i]`` for each i of ``dst``; ``src`` at least as long."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True, inline="always")
+def copy_matrix(dst, src):
+    """``dst[i, j] = src[i, j]`` for each (i, j) of ``dst``; ``src`` at least as large."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = src[i, j]
+
+
 @njit(cache=True, inline="always")
 def cholesky3(a00, a10, a20, a11, a21, a22):
     """Lower Cholesky factor L of a symmetric 3×3 matrix, L Lᵀ = a, on scalars.

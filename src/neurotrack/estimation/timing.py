@@ -38,6 +38,7 @@ from numba import njit
 
 from neurotrack.estimation.ekf import ekf_predict
 from neurotrack.estimation.kalman import identity_update, kf_predict_drag, kf_update
+from neurotrack.estimation.linalg import copy_matrix, copy_vector
 from neurotrack.estimation.pose_model import ANGLE, input_noise_cov, motion_input
 from neurotrack.estimation.unscented import ukf_predict, ukf_update
 from neurotrack.estimation.wheel_kf import fuse_wheels, wheel_kf_predict
@@ -298,8 +299,8 @@ def predict_filters(
             sig_f,
             work3,
         )
-    pose_hat[:] = pose_new
-    pose_cov[:, :] = pose_cov_new
+    copy_vector(pose_hat, pose_new)
+    copy_matrix(pose_cov, pose_cov_new)
     return repairs
 
 
@@ -446,8 +447,8 @@ def _pose_update(est, ukf, pose_hat, pose_cov, reading, gate, work, ekf):
             sig,
             work3,
         )
-    pose_hat[:] = pose_new
-    pose_cov[:, :] = pose_cov_new
+    copy_vector(pose_hat, pose_new)
+    copy_matrix(pose_cov, pose_cov_new)
     return nis, ok, repairs
 
 

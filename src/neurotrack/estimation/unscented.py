@@ -27,6 +27,8 @@ from numba import njit
 from neurotrack.control.tracking_error import wrap_angle
 from neurotrack.estimation.linalg import (
     cholesky3,
+    copy_matrix,
+    copy_vector,
     matmul,
     quadratic_form,
     repair_covariance,
@@ -295,8 +297,8 @@ def ukf_update(x, p, z, r, wm, wc, n_plus_lambda, gate, x_out, p_out, sig, work)
                     dz = wrap_angle(dz)
                 pxz[a, b] += wc[i] * dx * dz
     if not spd_inverse(s, s_inv, chol):
-        x_out[:] = x
-        p_out[:, :] = p
+        copy_vector(x_out, x)
+        copy_matrix(p_out, p)
         return math.nan, False, repairs
     y = ks[0]  # scratch: the innovation is used up before K S is formed in ``ks``
     for a in range(n):
@@ -304,8 +306,8 @@ def ukf_update(x, p, z, r, wm, wc, n_plus_lambda, gate, x_out, p_out, sig, work)
     y[ANGLE] = wrap_angle(y[ANGLE])
     nis = quadratic_form(y, s_inv)
     if nis > gate:
-        x_out[:] = x
-        p_out[:, :] = p
+        copy_vector(x_out, x)
+        copy_matrix(p_out, p)
         return nis, False, repairs
     matmul(pxz, s_inv, chol)  # K = P_xz S⁻¹
     for a in range(n):
