@@ -1332,7 +1332,7 @@ class LoopFeatures(NamedTuple):
 
         Returns
         -------
-        tuple of 6 (True or None)
+        tuple of True or None, one per field
             True for each feature used, None for each not: numba prunes the code of a
             None argument, so a loop compiles only the features it is given.
         """
@@ -1360,22 +1360,20 @@ def features_of(inputs) -> LoopFeatures:
     )
 
 
-def feature_flags(inputs, also: LoopFeatures | None = None):
+def feature_flags(inputs):
     """The ``pursuit, lqr, encoders, resets, ekf`` arguments of :func:`run_stretch` for a run.
 
     Parameters
     ----------
     inputs : LoopInputs
-    also : LoopFeatures, optional
-        Features to compile in as well (those of the command's other runs).
 
     Returns
     -------
     tuple of 5 (True or None)
         True for each of pure pursuit, the LQR law, the encoders + gyro sensor, the gate
-        reset and the EKF that the run (or ``also``) uses, else None.
+        reset and the EKF that the run uses, else None.
     """
-    return features_of(inputs).union(also).arguments()[1:]
+    return features_of(inputs).arguments()[1:]
 
 
 def stretch_arguments(inputs, state, also: LoopFeatures | None = None):

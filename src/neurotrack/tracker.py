@@ -280,8 +280,11 @@ class Tracker:
         self._twist_hat = np.array(twist, dtype=float)
         self._twist_cov = est.twist_cov0.copy()
         self._wheels = inputs.wheels.kind == ENCODERS_GYRO
-        # The features compiled into the tracker's kernels (neurotrack.loop.feature_flags).
-        self._features = feature_flags(inputs)
+        # The features compiled into the tracker's kernels (neurotrack.loop.feature_flags):
+        # the law's (pursuit, LQR) and the filters' (encoders, gate reset, EKF).
+        pursuit, lqr, encoders, resets, ekf = feature_flags(inputs)
+        self._law_features = (pursuit, lqr)
+        self._filter_features = (encoders, resets, ekf)
         if self._wheels:
             # [v̂, ω̂, b̂_g], as the loop's initial state.
             self._twist_hat = np.array([self._twist_hat[0], self._twist_hat[1], 0.0])
@@ -335,7 +338,7 @@ class Tracker:
             self._hold,
             self._neuron,
             out,
-            *self._features[:2],
+            *self._law_features,
         )
         self._commanded = TrackerCommand(
             self._step * self.dt,
@@ -357,6 +360,7 @@ class Tracker:
                 f"tracker's {self._step * self.dt:.6g} s (at most {MAX_ADVANCE}); t is seconds "
                 "since the reference's start, not a wall-clock time"
             )
+        encoders, _, ekf = self._filter_features
         while self._step < k:
             if self._commanded is None:
                 self._command_now()
@@ -376,8 +380,8 @@ class Tracker:
                 self._q_pose,
                 self._tau,
                 self._work,
-                self._features[2],
-                self._features[4],
+                encoders,
+                ekf,
             )
             self._step += 1
             self._commanded = None
@@ -498,7 +502,7 @@ class Tracker:
                 est.gate_reset,
                 self._timing,
                 self._work,
-                *self._features[2:],
+                *self._filter_features,
             )
             nis = nis_pose if is_pose else nis_twist
         else:
@@ -507,7 +511,7 @@ class Tracker:
             )
             nis, rejected, repairs = fuse_buffered(
                 row, is_pose, est, self._use_kf, self._ukf, mean, cov, est.gate_reset,
-                self._timing, self._work, *self._features[2:],
+                self._timing, self._work, *self._filter_features,
             )  # fmt: skip
         self.repairs += int(repairs)
         self.rejected += int(rejected)
