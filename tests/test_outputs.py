@@ -11,13 +11,15 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
-from neurotrack.atomic import atomic_directory
+from neurotrack import outputs
+from neurotrack.atomic import atomic_directory, publish_new_directory
 from neurotrack.cli import app
 from neurotrack.outputs import (
     KINDS,
@@ -27,6 +29,7 @@ from neurotrack.outputs import (
     claim,
     kind_of,
     manifest_text,
+    prepare_in_place,
 )
 
 runner = CliRunner()
@@ -221,6 +224,73 @@ def test_two_writers_at_once_leave_the_last_and_no_temporaries(tmp_path):
         assert sorted(os.listdir(out)) == ["second.txt"]
     assert sorted(os.listdir(out)) == ["first.txt"]
     assert os.listdir(tmp_path) == ["out"]
+
+
+def test_a_new_directory_is_published_only_where_nothing_is(tmp_path):
+    def build(text):
+        return lambda folder: (folder / "f.txt").write_text(text, encoding="utf-8")
+
+    absent, empty, full, file = (tmp_path / n for n in ("absent", "empty", "full", "file"))
+    empty.mkdir()
+    full.mkdir()
+    (full / "mine.txt").write_text("mine", encoding="utf-8")
+    file.write_text("mine", encoding="utf-8")
+    assert publish_new_directory(absent, build("a"))
+    assert publish_new_directory(empty, build("e"))
+    assert (absent / "f.txt").read_text(encoding="utf-8") == "a"
+    assert (empty / "f.txt").read_text(encoding="utf-8") == "e"
+    assert not publish_new_directory(full, build("x"))
+    assert not publish_new_directory(file, build("x"))
+    assert os.listdir(full) == ["mine.txt"]
+    assert file.read_text(encoding="utf-8") == "mine"
+    # The first of two writers at once is refused, not merged or replaced.
+    inner = tmp_path / "raced"
+    assert not publish_new_directory(inner, lambda _: publish_new_directory(inner, build("2")))
+    assert os.listdir(inner) == ["f.txt"]
+    assert (inner / "f.txt").read_text(encoding="utf-8") == "2"
+    assert sorted(os.listdir(tmp_path)) == ["absent", "empty", "file", "full", "raced"]
+
+
+def test_a_study_created_by_another_process_meanwhile_is_found(tmp_path, monkeypatch):
+    """The race CI met: two ``tune`` processes on one new ``--out``.  The other one's
+    directory appears between this one's check and its publish."""
+    out = tmp_path / "out"
+    identity = {"kind": "neurotrack tune", "study_name": "s"}
+    real = outputs.publish_new_directory
+
+    def other_first(target, build):
+        monkeypatch.setattr(outputs, "publish_new_directory", real)
+        assert prepare_in_place(target, "tune", "tune.json", identity) == (out, None)
+        return real(target, build)
+
+    monkeypatch.setattr(outputs, "publish_new_directory", other_first)
+    assert prepare_in_place(out, "tune", "tune.json", identity) == (out, identity)
+    assert sorted(os.listdir(out)) == [MANIFEST, "tune.json"]
+    assert os.listdir(tmp_path) == ["out"]
+
+
+def test_many_writers_on_one_new_study_all_succeed_and_one_creates_it(tmp_path):
+    identity = {"kind": "neurotrack tune", "study_name": "s"}
+    for i in range(20):
+        out = tmp_path / f"out{i}"
+        start = threading.Barrier(6)
+        found: list[object] = []
+
+        def writer(out=out, start=start, found=found):
+            start.wait()
+            try:
+                found.append(prepare_in_place(out, "tune", "tune.json", identity)[1])
+            except OutputError as exc:
+                found.append(exc)
+
+        threads = [threading.Thread(target=writer) for _ in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert found.count(None) == 1, found
+        assert found.count(identity) == 5, found
+    assert len(os.listdir(tmp_path)) == 20
 
 
 def test_a_failed_write_keeps_the_previous_directory(tmp_path):

@@ -7,12 +7,13 @@ rename that publishes it, so that a crash never leaves a renamed but empty file.
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import secrets
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
@@ -155,3 +156,43 @@ def atomic_directory(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     finally:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+
+
+def publish_new_directory(out_dir: str | os.PathLike[str], build: Callable[[Path], None]) -> bool:
+    """Build a directory in a fresh temporary sibling and move it to ``out_dir`` only
+    while ``out_dir`` is absent or an empty directory.
+
+    Unlike :func:`atomic_directory` this never replaces content: for outputs that are
+    created once and then written in place by several processes (a tuning study), the
+    first writer's directory appears whole and the others find it.
+
+    Parameters
+    ----------
+    out_dir : path
+    build : callable
+        Called with the temporary directory's path; writes the new directory's files.
+
+    Returns
+    -------
+    bool
+        True when this call published ``out_dir``; False, with nothing of the attempt
+        left behind, when ``out_dir`` held something by then (another writer's directory,
+        a file), for the caller to look at what is there.
+    """
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _new_directory(f".{out.name}.", out.parent)
+    try:
+        build(tmp)
+        _sync_tree(tmp)
+        try:
+            # rename(2), unlike os.replace's intent, refuses a non-empty target directory
+            # and a target file: exactly the "only if new" test, made by the kernel.
+            os.rename(tmp, out)
+        except OSError as exc:
+            if exc.errno in (errno.EEXIST, errno.ENOTEMPTY, errno.ENOTDIR, errno.EISDIR):
+                return False
+            raise
+        return True
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

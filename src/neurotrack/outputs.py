@@ -21,7 +21,7 @@ import shutil
 from pathlib import Path
 from types import MappingProxyType
 
-from neurotrack.atomic import write_atomic
+from neurotrack.atomic import publish_new_directory, write_atomic
 from neurotrack.errors import InputError
 
 MANIFEST = "neurotrack.json"
@@ -199,18 +199,31 @@ def prepare_in_place(
         caller to compare with ``identity`` and word its own refusal.
     """
     out = claim(out_dir, kind, force)
-    path = out / manifest
     if force and (out.exists() or out.is_symlink()):
         remove(out)
-    if path.is_file():
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError):
-            data = None
-        if not isinstance(data, dict):
-            data = {}
-        return out, {key: data.get(key) for key in identity}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    mark(out, kind)
-    write_atomic(path, json.dumps(identity, indent=2) + "\n")
-    return out, None
+    path = out / manifest
+    text = json.dumps(identity, indent=2) + "\n"
+
+    def build(folder: Path) -> None:
+        (folder / manifest).parent.mkdir(parents=True, exist_ok=True)
+        mark(folder, kind)
+        write_atomic(folder / manifest, text)
+
+    if not path.is_file():
+        # One rename publishes the marked directory whole: a second process started on
+        # the same --out at once either finds nothing (and its own rename then fails)
+        # or the whole directory, never the mark without the manifest.
+        if publish_new_directory(out, build):
+            return out, None
+        claim(out, kind)
+        if not path.is_file():
+            # A directory of this kind without its manifest: complete it in place.
+            build(out)
+            return out, None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        data = None
+    if not isinstance(data, dict):
+        data = {}
+    return out, {key: data.get(key) for key in identity}
