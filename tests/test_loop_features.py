@@ -68,9 +68,11 @@ def test_the_loop_without_the_unused_features_gives_the_full_loops_record(preset
     assert np.array_equal(pruned, _record(scenario, ALL_ON), equal_nan=True)
 
 
-def test_the_gate_reset_case_resets_its_gates():
-    """The case above exercises the gate reset: without it the record is another."""
-    overrides = {"sim.duration": 3.0, **RESETS}
+@pytest.mark.parametrize("estimator", ["ukf", "ekf"])
+def test_the_gate_reset_cases_reset_their_gates(estimator):
+    """The cases above exercise the gate reset, through the UKF and the EKF: without it
+    the record is another."""
+    overrides = {"sim.duration": 3.0, "estimator.kind": estimator, **RESETS}
     with_resets = _record(load_scenario("report", overrides=overrides))
     without = _record(
         load_scenario("report", overrides={**overrides, "estimator.gate_reset": None})
