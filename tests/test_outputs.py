@@ -176,6 +176,19 @@ def test_paths_that_cannot_be_an_output_are_refused_even_with_force(tmp_path, pa
     assert sorted(os.listdir(tmp_path)) == before
 
 
+@pytest.mark.parametrize("kind", sorted(COMMANDS))
+def test_each_command_refuses_an_out_below_a_file(tmp_path, suite, kind):
+    afile = tmp_path / "afile"
+    afile.write_text("mine\n", encoding="utf-8")
+    for out in (afile / "x", afile / "x" / "y"):
+        for force in ([], ["--force"]):
+            result = runner.invoke(app, [*_args(kind, out, suite), *force])
+            assert result.exit_code == 2, (kind, out, result.output)
+            assert f"{afile} is a file" in result.output and "Traceback" not in result.output
+    assert afile.read_text(encoding="utf-8") == "mine\n"
+    assert sorted(os.listdir(tmp_path)) == ["afile", "suite.toml"]
+
+
 def test_the_working_directory_and_its_parents_are_refused(tmp_path, monkeypatch):
     inner = tmp_path / "a" / "b"
     inner.mkdir(parents=True)

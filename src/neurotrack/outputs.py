@@ -93,7 +93,7 @@ def check_path(out: str | os.PathLike, option: str = "--out") -> Path:
     ------
     OutputError
         The empty path, ``.``, a path ending in ``..``, the root, the working directory or
-        one of its ancestors.
+        one of its ancestors, a path below a file.
     """
     text = os.fspath(out)
     if not text.strip():
@@ -112,6 +112,15 @@ def check_path(out: str | os.PathLike, option: str = "--out") -> Path:
             f"{option} {text}: is the working directory or one of its parents, which "
             "replacing it would delete; give a new directory, e.g. out/run"
         )
+    # The nearest existing ancestor must be a directory, or nothing can be made below it.
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(
+                    f"{option} {text}: {parent} is a file, so no directory can be made "
+                    "inside it; give a path whose parents are directories"
+                )
+            break
     return path
 
 
