@@ -186,8 +186,9 @@ def publish_new_directory(out_dir: str | os.PathLike[str], build: Callable[[Path
         build(tmp)
         _sync_tree(tmp)
         try:
-            # rename(2), unlike os.replace's intent, refuses a non-empty target directory
-            # and a target file: exactly the "only if new" test, made by the kernel.
+            # rename(2) puts a directory only where nothing is or an empty directory is;
+            # it refuses a non-empty directory and a file: the "only if new" test, made
+            # by the kernel in one step.
             os.rename(tmp, out)
         except OSError as exc:
             if exc.errno in (errno.EEXIST, errno.ENOTEMPTY, errno.ENOTDIR, errno.EISDIR):
