@@ -1,8 +1,10 @@
 """Atomic files and directories: a reader sees the old content or the whole new one.
 
 One implementation for every writer of the package: run directories, figures, animations,
-sweep cells and tables.  Text is UTF-8; every file is flushed to disk (``fsync``) before the
-rename that publishes it, so that a crash never leaves a renamed but empty file.
+sweep cells and tables, and the new directory of a tuning study, which several processes may
+create at once (:func:`publish_new_directory`).  Text is UTF-8; every file is flushed to disk
+(``fsync``) before the rename that publishes it, so that a crash never leaves a renamed but
+empty file.
 """
 
 from __future__ import annotations
