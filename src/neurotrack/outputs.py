@@ -117,7 +117,7 @@ def check_path(out: str | os.PathLike, option: str = "--out") -> Path:
         if parent.exists():
             if not parent.is_dir():
                 raise OutputError(
-                    f"{option} {text}: {parent} is a file, so no directory can be made "
+                    f"{option} {text}: {parent} is a file, so nothing can be written "
                     "inside it; give a path whose parents are directories"
                 )
             break
