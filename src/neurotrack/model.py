@@ -105,7 +105,9 @@ def saturate_torques(tau_r, tau_l, limit):
     return min(max(tau_r, -limit), limit), min(max(tau_l, -limit), limit)
 
 
-@njit(cache=True)
+# Inlined into the loop's plant step (``neurotrack.loop.closed_loop_rhs``): a call would copy
+# the robot and disturbance records onto the stack at every RK4 stage.
+@njit(cache=True, inline="always")
 def dynamics_rhs(t, z, tau_r, tau_l, robot, dist, a_v, a_w):
     """Right-hand side of the dynamic plant, report eqs. (26) and (28) corrected.
 
