@@ -20,6 +20,15 @@ from neurotrack.control.backstepping import kinematic_command, kinematic_command
 from neurotrack.control.torque import torque_law
 from neurotrack.control.tracking_error import error_rates, tracking_error, wrap_angle
 from neurotrack.estimation.pose_model import input_noise_cov, motion_input
+from neurotrack.estimation.timing import (
+    ARRIVED,
+    B_ARRIVAL,
+    B_STAMP,
+    B_STATE,
+    BUFFER_WIDTH,
+    PENDING,
+    arrivals,
+)
 from neurotrack.experiments.benchmark import paired_interval
 from neurotrack.experiments.stats import nees_band
 from neurotrack.layout import COLUMNS, METRIC_INDEX
@@ -441,3 +450,31 @@ def test_the_timing_metrics_are_the_shares_of_the_readings():
     assert 0.0 < m["out_of_order_share"] < m["late_share"] <= 1.0
     assert m["too_old_readings"] == 0
     assert m["twist_nees_mean"] == pytest.approx(np.nanmean(data[:, COL["nees_twist"]]), rel=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    period=st.integers(1, 4),
+    max_delay=st.integers(0, 6),
+    extra_rows=st.integers(0, 5),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_arrivals_are_the_pending_readings_due_now_in_stamp_order(
+    period, max_delay, extra_rows, seed
+):
+    """``arrivals`` (with its shortcut for a sensor without delay) against a scan of the
+    whole buffer: every pending reading whose arrival step is k, by stamp, and no other."""
+    rng = np.random.default_rng(seed)
+    rows = max_delay + 1 + extra_rows  # a ring at least as long as a reading waits
+    buf = np.zeros((rows, BUFFER_WIDTH))
+    stamps = np.zeros(max_delay // period + 1, dtype=np.int64)
+    for k in range(40):
+        if k % period == 0:
+            row = buf[k % rows]
+            row[B_STAMP], row[B_ARRIVAL] = k, k + rng.integers(0, max_delay + 1)
+            row[B_STATE] = PENDING
+        due = sorted(int(r[B_STAMP]) for r in buf if r[B_STATE] == PENDING and r[B_ARRIVAL] == k)
+        n = arrivals(buf, k, period, max_delay, stamps)
+        assert list(stamps[:n]) == due
+        for j in due:
+            buf[j % rows, B_STATE] = ARRIVED

@@ -1204,7 +1204,11 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
                 twist_cov[0, 0] if use_kf else 0.0,
                 twist_cov[1, 1] if use_kf else 0.0,
             )
-        r = k // keep if keep > 0 and k % keep == 0 else scratch
+        # keep = 1 (a single run's full record) needs no division.
+        if keep == 1:
+            r = k
+        else:
+            r = k // keep if keep > 0 and k % keep == 0 else scratch
         _log_row(
             log,
             r,

@@ -37,7 +37,7 @@ import math
 
 from numba import njit
 
-from neurotrack.estimation.timing import B_STATE, B_VALUE, EMPTY, send
+from neurotrack.estimation.timing import B_STATE, B_VALUE, EMPTY, ring, send
 from neurotrack.estimation.wheel_kf import encoder_to_end
 from neurotrack.params import ENCODERS_GYRO, TWIST_READING, WheelSensor, wheels_off
 
@@ -222,7 +222,7 @@ def take_wheel_reading(buf, k, params, sensor, state, w, draws, b, tau, dt, jitt
     if k % sensor.period != 0:
         return False
     normal, faults = draws
-    row = buf[k % buf.shape[0]]
+    row = buf[ring(k, buf.shape[0])]
     row[B_STATE] = EMPTY
     z = row[B_VALUE : B_VALUE + 3]
     if not wheels_read(state, w, (normal[j, 0], normal[j, 1]), normal[j, 2], k == 0, sensor, z):

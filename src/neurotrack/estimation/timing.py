@@ -66,6 +66,16 @@ T_LATEST_TWIST, T_LATEST_POSE, T_REJECTED_TWIST, T_REJECTED_POSE = 0, 1, 2, 3
 the number of consecutive rejected readings per sensor."""
 
 
+@njit(cache=True, inline="always")
+def ring(i, b):
+    """The row of stamp ``i`` (>= 0) in a ring of ``b`` rows, ``i % b``.
+
+    A sensor without latency has a ring of one row, and then no integer division is made
+    (some 30 cycles each, several a step).
+    """
+    return 0 if b == 1 else i % b
+
+
 @njit(cache=True)
 def buffer_rows(max_delay, history, lag_handling):
     """Rows of a reading buffer and of the filter history, from the steps they must span.
@@ -152,7 +162,7 @@ def take_reading(buf, k, params, truth, col, normal, faults, jitter, j):
     """
     if k % params.period != 0:
         return False
-    row = buf[k % buf.shape[0]]
+    row = buf[ring(k, buf.shape[0])]
     row[B_STATE] = EMPTY
     d = 3 if col == 0 else 2
     if not sensor_reading(truth, 0, col, params, normal, faults, j, row[B_VALUE : B_VALUE + d]):
@@ -191,12 +201,22 @@ def arrivals(buf, k, period, max_delay, stamps):
     int
         How many arrive.
     """
+    b = buf.shape[0]
+    if max_delay == 0:
+        # Without latency or jitter only the reading of step k can arrive at k: the search
+        # below, and its divisions, would find the same.
+        if k % period != 0:
+            return 0
+        row = buf[ring(k, b)]
+        if row[B_STATE] == PENDING and row[B_STAMP] == k and row[B_ARRIVAL] == k:
+            stamps[0] = k
+            return 1
+        return 0
     n = 0
     first = k - max_delay
     if first < 0:
         first = 0
     first += (period - first % period) % period
-    b = buf.shape[0]
     for j in range(first, k + 1, period):
         row = buf[j % b]
         if row[B_STATE] == PENDING and row[B_STAMP] == j and row[B_ARRIVAL] == k:
@@ -849,7 +869,7 @@ def receive(
         # would fuse the same rows in the same order.
         b = twist_buf.shape[0]
         for i in range(n_twist):
-            row = twist_buf[stamps[0, i] % b]
+            row = twist_buf[ring(stamps[0, i], b)]
             if row[B_STATE] != ARRIVING:
                 continue  # dropped as too old
             nis_twist, rej, _ = fuse_buffered(
@@ -859,7 +879,7 @@ def receive(
             rejected += rej
         b = pose_buf.shape[0]
         for i in range(n_pose):
-            row = pose_buf[stamps[1, i] % b]
+            row = pose_buf[ring(stamps[1, i], b)]
             if row[B_STATE] != ARRIVING:
                 continue
             nis_pose, rej, rep = fuse_buffered(
