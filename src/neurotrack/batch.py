@@ -27,6 +27,7 @@ from neurotrack.loop import LoopFeatures, LoopInputs, features_of, initial_state
 from neurotrack.lowering import kernel_inputs
 from neurotrack.metrics import N_ACCUMULATOR, metric_vector, metrics_finish, metrics_start
 from neurotrack.params import CONTROLLER, is_external
+from neurotrack.reference import reference_table
 from neurotrack.scenario import SEED_LIMIT, Scenario, with_overrides
 from neurotrack.sensors import seed_noise
 from neurotrack.simulate import SimulationError, revalidate, simulate
@@ -120,6 +121,7 @@ def run_batch(
     actuator,
     schedule,
     wheels,
+    references,
     seeds,
     replays,
     pursuit,
@@ -141,10 +143,11 @@ def run_batch(
     Parameters
     ----------
     robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant,
-    actuator, schedule, wheels
+    actuator, schedule, wheels, references
         The fields of the :class:`neurotrack.loop.LoopInputs` shared by every robot (the
-        plant is the ideal one, which holds no state): a parallel loop cannot take a
-        record of records, so its body builds the record itself.
+        plant is the ideal one, which holds no state; the reference table is computed
+        once for all): a parallel loop cannot take a record of records, so its body builds
+        the record itself.
     seeds : ndarray of int64, shape (N,)
         Each robot's seed: its streams are seeded here (:func:`neurotrack.sensors.seed_noise`).
     replays : bool or None
@@ -166,6 +169,9 @@ def run_batch(
     """
     n_rows = sim.n_steps + 1
     n_kept = position_error.shape[1]
+    # The reference is the same for every robot: computed once, not once a robot.
+    if references.shape[0] == 0:
+        references = reference_table(ref, sim.dt, sim.n_steps)
     for i in prange(metrics.shape[0]):
         inputs = LoopInputs(
             robot,
@@ -182,6 +188,7 @@ def run_batch(
             actuator,
             schedule,
             wheels,
+            references,
         )
         # No record: the metrics are accumulated row by row as the loop writes them, and
         # the log holds only the kept rows and a scratch row.

@@ -200,6 +200,10 @@ class LoopInputs(NamedTuple):
     wheels : WheelSensor
         The encoders + gyro twist sensor (``neurotrack.params.wheels_off()`` when the twist
         sensor reads [v, ω]); the KF's model of it is ``est.wheel_filter``.
+    references : ndarray, shape (n_steps + 1, 7) or (0, 7)
+        The reference at every step (``neurotrack.reference.reference_table``), which the
+        robots of a batch share and compute once; empty for a single run, which computes
+        each step's reference as it goes (``reference_state``, the same numbers).
     """
 
     robot: Robot
@@ -216,6 +220,7 @@ class LoopInputs(NamedTuple):
     actuator: Actuator
     schedule: GainSchedule
     wheels: WheelSensor
+    references: np.ndarray
 
 
 # Inlined, like integrate_step and dynamics_rhs: numba passes a record to a function it calls
@@ -915,6 +920,7 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
     )
     twist_sensor, pose_sensor, accel_std = inputs.twist_sensor, inputs.pose_sensor, inputs.accel_std
     plant, actuator, schedule = inputs.plant, inputs.actuator, inputs.schedule
+    references = inputs.references
     dt = sim.dt
     n = sim.n_steps
     period = gains.period
@@ -936,6 +942,9 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
         or (est.kind == EKF and ekf is None)
     ):
         raise ValueError("run_stretch: a feature of the run is turned off (stretch_arguments)")
+    tabled = references.shape[0] > 0
+    if tabled and references.shape[0] != n + 1:
+        raise ValueError("run_stretch: the reference table is not of this run (reference_table)")
     # The step's random numbers, drawn from the run's streams at each step (row 0): every
     # stream gives one row a step, read or not, so that row k is the k-th row of
     # ``neurotrack.sensors.draw_noise`` and a seed means the same noise as NumPy's.
@@ -1108,7 +1117,18 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
                 seam = (pose_hat[0], pose_hat[1], pose_hat[2], twist_hat[0], twist_hat[1])
             else:
                 seam = (z[0], z[1], z[2], z[3], z[4])
-            reference = reference_state(ref, t)
+            if tabled:
+                reference = (
+                    references[k, 0],
+                    references[k, 1],
+                    references[k, 2],
+                    references[k, 3],
+                    references[k, 4],
+                    references[k, 5],
+                    references[k, 6],
+                )
+            else:
+                reference = reference_state(ref, t)
             if external and update:
                 # Stop here: the caller asks the Python controller and resumes at k.
                 pause[0] = rejected

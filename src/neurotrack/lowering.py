@@ -482,6 +482,8 @@ def kernel_inputs(scenario, draw: bool = True, physics=None):
         actuator,
         schedule,
         wheels,
+        # A single run computes each step's reference as it goes; a batch fills this once.
+        np.empty((0, 7)),
     )
     return inputs, noise
 

@@ -258,6 +258,34 @@ def reference_state(ref, t):
     return flat_outputs(x, y, xd, yd, xdd, ydd, xddd, yddd, fb)
 
 
+@njit(cache=True)
+def reference_table(ref, dt, n_steps):
+    """:func:`reference_state` at every step t_k = k·dt of a run, k = 0 … n_steps.
+
+    The reference is the same for every robot of a batch, so a batch computes it once, here,
+    and its robots' loops read it from the table (``neurotrack.loop.LoopInputs``).
+
+    Parameters
+    ----------
+    ref : Reference
+    dt : float
+        Step, s.
+    n_steps : int
+
+    Returns
+    -------
+    ndarray, shape (n_steps + 1, 7)
+        Row k is (x_d, y_d, θ_d, v_d, ω_d, v̇_d, ω̇_d) at t = k·dt, in m, m, rad, m/s,
+        rad/s, m/s², rad/s².
+    """
+    table = np.empty((n_steps + 1, 7))
+    for k in range(n_steps + 1):
+        row = reference_state(ref, k * dt)
+        for i in range(7):
+            table[k, i] = row[i]
+    return table
+
+
 def sample_reference(ref: Reference, times: np.ndarray) -> np.ndarray:
     """Evaluate :func:`reference_state` at many times.
 
