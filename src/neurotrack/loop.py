@@ -1225,10 +1225,7 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
                 twist_cov[1, 1] if use_kf else 0.0,
             )
         # keep = 1 (a single run's full record) needs no division.
-        if keep == 1:
-            r = k
-        else:
-            r = k // keep if keep > 0 and k % keep == 0 else scratch
+        r = k if keep == 1 else (k // keep if keep > 0 and k % keep == 0 else scratch)
         _log_row(
             log,
             r,
