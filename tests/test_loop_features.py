@@ -25,6 +25,7 @@ from neurotrack.loop import (
     stretch_arguments,
 )
 from neurotrack.lowering import kernel_inputs
+from neurotrack.reference import reference_table
 from neurotrack.scenario import load_scenario
 from neurotrack.simulate import simulate
 
@@ -169,3 +170,23 @@ def test_a_benchmark_of_several_controllers_compiles_one_batch_loop():
     result = run_benchmark(plan, workers=1)
     assert not result.diverged.any()
     assert len(run_batch.signatures) - before <= 1
+
+
+def test_a_run_reading_its_reference_from_the_table_gives_the_same_record():
+    """The loop's two sources of the reference: step by step (a single run) and the table a
+    batch computes once (``reference_table``); a table of another run is refused."""
+    scenario = load_scenario("figure8", overrides={"sim.duration": 3.0})
+    inputs, noise = kernel_inputs(scenario)
+    assert inputs.references.shape == (0, 7)
+    table = reference_table(inputs.ref, inputs.sim.dt, inputs.sim.n_steps)
+
+    def record(references):
+        tabled = inputs._replace(references=references)
+        state = initial_state(tabled, noise, 1, np.empty(0))
+        log = np.full((scenario.n_steps + 1, N_COLUMNS), np.nan)
+        run_stretch(tabled, log, state, 0, False, *stretch_arguments(tabled, state))
+        return log
+
+    np.testing.assert_array_equal(record(table), _record(scenario))
+    with pytest.raises(ValueError, match="reference table"):
+        record(table[:-1])

@@ -10,7 +10,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from neurotrack.control.tracking_error import wrap_angle
-from neurotrack.reference import reference_from_config, reference_state, sample_reference
+from neurotrack.reference import (
+    reference_from_config,
+    reference_state,
+    reference_table,
+    sample_reference,
+)
 from neurotrack.scenario import (
     CircleReference,
     Figure8Reference,
@@ -115,3 +120,15 @@ def test_zero_speed_reference_is_defined(t, heading):
     x, y, th, v, w, v_dot, w_dot = reference_state(ref, t)
     assert (x, y, v, w, v_dot, w_dot) == (1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
     assert th == heading
+
+
+@pytest.mark.parametrize("kind", list(CURVES))
+def test_the_table_a_batch_shares_is_the_reference_at_each_step(kind):
+    """Row k of ``reference_table`` is ``reference_state`` at t = k·dt, bit for bit (the
+    single run's loop computes the latter, a batch's robots read the former)."""
+    ref = reference_from_config(CURVES[kind])
+    dt, n = 0.01, 1500
+    table = reference_table(ref, dt, n)
+    assert table.shape == (n + 1, 7)
+    for k in range(n + 1):
+        assert tuple(table[k]) == reference_state(ref, k * dt)
