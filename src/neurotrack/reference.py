@@ -260,7 +260,8 @@ def reference_state(ref, t):
 
 @njit(cache=True)
 def reference_table(ref, dt, n_steps):
-    """:func:`reference_state` at every step t_k = k·dt of a run, k = 0 … n_steps.
+    """:func:`reference_state` (report eqs. 35, 36) at every step t_k = k·dt of a run,
+    k = 0 … n_steps.
 
     The reference is the same for every robot of a batch, so a batch computes it once, here,
     and its robots' loops read it from the table (``neurotrack.loop.LoopInputs``).
