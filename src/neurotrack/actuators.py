@@ -61,7 +61,7 @@ def actuator_off(torque_limit: float) -> Actuator:
     return Actuator(0.0, 1.0, 0, 0.0, torque_limit, math.inf)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def actuator_on(act):
     """Whether any element of the chain differs from :func:`actuator_off` (the limit aside)."""
     return (
@@ -73,7 +73,7 @@ def actuator_on(act):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def dead_band(u, width):
     """Continuous dead-zone: 0 if |u| ≤ δ, else u − δ·sign u (N·m); δ = 0 returns u itself."""
     if width == 0.0:
@@ -83,7 +83,7 @@ def dead_band(u, width):
     return u - width if u > 0.0 else u + width
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def apply_gain(u, gain):
     """g·u (N·m); g = 1 returns u itself."""
     if gain == 1.0:
@@ -91,7 +91,7 @@ def apply_gain(u, gain):
     return gain * u
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def delay_push(buffer, k, u_r, u_l):
     """Transport delay of d = ``buffer.shape[0] - 1`` steps on a ring buffer.
 
@@ -121,7 +121,7 @@ def delay_push(buffer, k, u_r, u_l):
     return buffer[r, 0], buffer[r, 1]
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def first_order_lag(y, u, dt, tau):
     """First-order lag τ_m ẏ = u − y with u held over one step, solved exactly.
 
@@ -153,7 +153,7 @@ def first_order_lag(y, u, dt, tau):
     return u + e * beta, u + e * math.exp(-x)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def speed_envelope(u, wheel_rate, torque_limit, speed_limit):
     """Torque limit intersected with the DC-motor torque-speed line of one wheel.
 
@@ -189,7 +189,7 @@ def speed_envelope(u, wheel_rate, torque_limit, speed_limit):
     return min(max(u, lo), hi)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def actuate(act, delay, lag, k, tau_r, tau_l, wheel_rate_r, wheel_rate_l, dt):
     """Applied wheel torques of step k: dead-band → gain → delay → lag → limit/envelope.
 

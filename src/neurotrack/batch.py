@@ -105,7 +105,7 @@ def _positive_int(name: str, value) -> int:
     return int(value)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, forceinline=False)
 def run_batch(
     robot,
     gains,

@@ -134,19 +134,19 @@ def _double_from_bits(typingctx, bits):
     return types.float64(types.int64), codegen
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _whole(x):
     """``x`` rounded to the nearest whole number, ties to even, for ``|x| < 2^51``."""
     return (x + _TO_WHOLE) - _TO_WHOLE
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _pow2(k):
     """2.0**k for a whole ``-1022 <= k <= 1023``, built from its exponent bits."""
     return _double_from_bits(np.int64(k + 1023) << np.int64(52))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _kernel_sin(x, y):
     """sin(x + y) for ``|x| <= pi/4``, ``y`` the tail of the reduced argument (k_sin.c)."""
     z = x * x
@@ -156,7 +156,7 @@ def _kernel_sin(x, y):
     return x - ((z * (0.5 * y - v * r) - y) - v * _S1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _kernel_cos(x, y):
     """cos(x + y) for ``|x| <= pi/4``, ``y`` the tail of the reduced argument (k_cos.c)."""
     z = x * x
@@ -167,7 +167,7 @@ def _kernel_cos(x, y):
     return w + (((1.0 - w) - hz) + (z * r - x * y))
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def sincos(x):
     """sin(x) and cos(x) from one reduction of ``x`` by pi/2.
 
@@ -210,13 +210,13 @@ def sincos(x):
     return sine, cosine
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def sin(x):
     """sin(x) (x in rad), as :func:`sincos`'s first value."""
     return sincos(x)[0]
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def cos(x):
     """cos(x) (x in rad), as :func:`sincos`'s second value."""
     return sincos(x)[1]
@@ -224,7 +224,7 @@ def cos(x):
 
 # error_model="numpy": no check for a division by zero (which cannot happen here), whose branch
 # to raising keeps LLVM from vectorising a loop over the function.
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", forceinline=False)
 def exp(x):
     """e^x, within 1 ulp of the C library's over the whole double range.
 
@@ -256,7 +256,7 @@ def exp(x):
     return (y * _pow2(k1)) * _pow2(k - k1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _atan_base(low, mid, swap, negative_x, part):
     """Part ``part`` (0: hi, 1: lo) of the base angle of :func:`atan2`'s case, by selects."""
     direct = 0.0 if low else (_ATAN_HALF[part] if mid else _QUARTER_PI[part])
@@ -271,7 +271,7 @@ def _atan_base(low, mid, swap, negative_x, part):
 
 
 # error_model="numpy": as for exp.
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", forceinline=False)
 def atan2(y, x):
     """The angle of the point (x, y), in [-pi, pi] (rad).
 

@@ -227,7 +227,7 @@ class LoopInputs(NamedTuple):
 # field by field, so each call copied the robot, gains, reference and disturbance records
 # onto the stack (some 60 words), five calls a step with RK4; inlined, the loop reads only
 # the fields it uses (the report loop 17-20 % faster, bit for bit the same results).
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def closed_loop_rhs(t, z, tau_r, tau_l, a_v, a_w, robot, gains, ref, dist, mode):
     """Right-hand side of the plant being integrated.
 
@@ -265,7 +265,7 @@ def closed_loop_rhs(t, z, tau_r, tau_l, a_v, a_w, robot, gains, ref, dist, mode)
     return dynamics_rhs(t, z, tau_r, tau_l, robot, dist, a_v, a_w)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _axpy(z, h, k):
     return (
         z[0] + h * k[0],
@@ -277,7 +277,7 @@ def _axpy(z, h, k):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def integrate_step(method, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains, ref, dist, mode):
     """One step of the plant ODE: classical RK4 or forward Euler.
 
@@ -321,7 +321,7 @@ def integrate_step(method, t, z, dt, tau_r, tau_l, a_v, a_w, robot, gains, ref, 
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def initial_estimate(est, normal):
     """The filters' initial estimates: the configured ones plus their random error.
 
@@ -347,7 +347,7 @@ def initial_estimate(est, normal):
     return pose, twist
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def pose_nees(x, y, theta, mean, cov):
     """Normalised estimation error squared eᵀ P⁻¹ e of a pose estimate (θ error wrapped).
 
@@ -368,7 +368,7 @@ def pose_nees(x, y, theta, mean, cov):
     return y0 * y0 + y1 * y1 + y2 * y2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def twist_nees(v, w, mean, cov):
     """NEES eᵀ P⁻¹ e of the twist estimate [v̂, ω̂] from its 2×2 covariance (written out:
     this runs at every step).  NaN if P is not positive definite."""
@@ -381,7 +381,7 @@ def twist_nees(v, w, mean, cov):
     return (p11 * e0 * e0 - 2.0 * p01 * e0 * e1 + p00 * e1 * e1) / det
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor, lqr):
     """A compiled kinematic law at an update: command → command rate.
 
@@ -442,7 +442,7 @@ def _law(reference, seam, error, v_s, gains, mode, v_axis, w_axis, gain, v_floor
     return (v_r, w_r, vr_dot, wr_dot), (x_h, y_h, th_h, v_h, w_h)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _held(hold, t, kind):
     """The command between updates: the last one moved on at its rates (ramp), or held.
 
@@ -455,7 +455,7 @@ def _held(hold, t, kind):
     return v_r + vr_dot * h, w_r + wr_dot * h, vr_dot, wr_dot
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _judge(filtering, z, reference, error, command, gains):
     """What the log and the metrics judge: the true tracking error, not the controller's.
 
@@ -474,7 +474,7 @@ def _judge(filtering, z, reference, error, command, gains):
     return te_d, te_l, te_th, v1, lyapunov_v2(v1, command[0], command[1], z[3], z[4])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def compiled_law(
     ref, t, k, period_s, reference, seam, error, v_s, gains, mode, schedule, pp, pursuit, lqr
 ):
@@ -537,7 +537,7 @@ def compiled_law(
     return cmd, seam, pp_tau, pp_vf, pp_wf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _log_row(
     log, k, t, z, reference, judged, command, seam, readings, variances, health, drive, timing
 ):
@@ -625,7 +625,7 @@ def _log_row(
     log[k, C_OLD] = timing[5]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _next_state(moved, v_s, e_d, dt, gains, mode):
     """The state at k + 1 from the plant's: neuron step (51), heading wrapped.
 
@@ -656,7 +656,7 @@ def _next_state(moved, v_s, e_d, dt, gains, mode):
     return (moved[0], moved[1], wrap_angle(moved[2]), moved[3], moved[4], v_s)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _finite(z):
     return (
         math.isfinite(z[0])
@@ -767,7 +767,7 @@ class LoopState(NamedTuple):
     scratch: tuple
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def initial_state(inputs, noise, keep, metrics):
     """The loop's state at t = 0 (see :class:`LoopState`).
 
@@ -861,7 +861,7 @@ def initial_state(inputs, noise, keep, metrics):
 
 
 # nogil: runs on the MuJoCo plant, one model each, run side by side in threads.
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, forceinline=False)
 def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, resets, ekf):
     """The closed-loop time loop from step ``k0``; fills ``log`` row by row.
 
@@ -1279,7 +1279,7 @@ def run_stretch(inputs, log, state, k0, resume, priors, pursuit, lqr, encoders, 
     return False, n + 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _store(sz, z, law, carried, hold, held):
     """Write the loop-carried scalars back into the state's arrays when a stretch ends.
 

@@ -113,7 +113,7 @@ if METRIC_NAMES[M_POSE_ESTIMATE_RMSE : M_POSE_ESTIMATE_RMSE + _N_ESTIMATION] != 
     raise ImportError("neurotrack.layout.METRIC_UNITS: the estimation metrics must stay adjacent")
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _mean_square(sum_sq, count):
     return math.sqrt(sum_sq / count) if count > 0 else math.nan
 
@@ -135,7 +135,7 @@ N_ACCUMULATOR = A_ESTIMATION + 2 * _N_ESTIMATION
 """Slots of a metrics accumulator (:func:`metrics_start`)."""
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def metrics_start(acc, v0, w0, settling_tolerance):
     """Reset a metrics accumulator for a new run.
 
@@ -156,7 +156,7 @@ def metrics_start(acc, v0, w0, settling_tolerance):
     acc[A_SATURATED_DUE] = math.nan
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def metrics_add(acc, log, k, dt):
     """Add row k of a record to a metrics accumulator (see :func:`metric_vector`).
 
@@ -260,7 +260,7 @@ def metrics_add(acc, log, k, dt):
     acc[A_ROWS] = n + 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def metrics_finish(acc, dt, out):
     """The metrics of the rows added to an accumulator, in the order of :data:`METRIC_NAMES`.
 
@@ -318,7 +318,7 @@ def metrics_finish(acc, dt, out):
     out[M_TOO_OLD_READINGS] = acc[A_OLD]
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def metric_vector(log, dt, v0, w0, settling_tolerance, out):
     """Every metric of a run, in the order of :data:`METRIC_NAMES`; NaN where undefined.
 

@@ -16,7 +16,7 @@ from numba import njit
 from neurotrack.params import DIST_CONSTANT, DIST_SINUSOID, DIST_STEP
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def unicycle_rates(theta, v, omega):
     """Pose rates of the non-holonomic robot, report eq. (26).
 
@@ -37,7 +37,7 @@ def unicycle_rates(theta, v, omega):
     return v * math.cos(theta), v * math.sin(theta), omega
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def body_acceleration(tau_r, tau_l, force, moment, robot):
     """Velocity rates from wheel torques, report eqs. (27)-(32) corrected.
 
@@ -68,7 +68,7 @@ def body_acceleration(tau_r, tau_l, force, moment, robot):
     return v_dot, omega_dot
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def disturbance_wrench(dist, t):
     """Generalized disturbance τ̄_d(t) = [F_d, M_d] of report eq. (27).
 
@@ -99,7 +99,7 @@ def disturbance_wrench(dist, t):
     return 0.0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def saturate_torques(tau_r, tau_l, limit):
     """Clip each wheel torque to [-limit, limit] (N·m); ``limit = inf`` leaves them."""
     return min(max(tau_r, -limit), limit), min(max(tau_l, -limit), limit)
@@ -107,7 +107,7 @@ def saturate_torques(tau_r, tau_l, limit):
 
 # Inlined into the loop's plant step (``neurotrack.loop.closed_loop_rhs``): a call would copy
 # the robot and disturbance records onto the stack at every RK4 stage.
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def dynamics_rhs(t, z, tau_r, tau_l, robot, dist, a_v, a_w):
     """Right-hand side of the dynamic plant, report eqs. (26) and (28) corrected.
 

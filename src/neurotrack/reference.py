@@ -53,7 +53,7 @@ _EMPTY_KNOTS = np.zeros(0)
 _EMPTY_COEF = np.zeros((4, 0, 2))
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _circle(p, t):
     cx, cy, rad, speed, phase0 = p[0], p[1], p[2], p[3], p[4]
     w = speed / rad
@@ -72,7 +72,7 @@ def _circle(p, t):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _figure8(p, t):
     cx, cy, ax, ay, w = p[0], p[1], p[2], p[3], p[4]
     c1, s1 = math.cos(w * t), math.sin(w * t)
@@ -90,14 +90,14 @@ def _figure8(p, t):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _line(p, t):
     x0, y0, heading, speed = p[0], p[1], p[2], p[3]
     c, s = math.cos(heading), math.sin(heading)
     return x0 + speed * t * c, y0 + speed * t * s, speed * c, speed * s, 0.0, 0.0, 0.0, 0.0, heading
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _sinusoid(p, t):
     x0, y0, speed, amp, k = p[0], p[1], p[2], p[3], p[4]
     w = k * speed
@@ -115,7 +115,7 @@ def _sinusoid(p, t):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _sharp_turn(p, t):
     x0, y0, psi0, speed, leg, turn, rad = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
     s = speed * t
@@ -158,7 +158,7 @@ def _sharp_turn(p, t):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _cubic(coef, i, d, tau):
     a, b, c, e = coef[0, i, d], coef[1, i, d], coef[2, i, d], coef[3, i, d]
     return (
@@ -169,7 +169,7 @@ def _cubic(coef, i, d, tau):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _spline(knots, coef, final_heading, t):
     last = knots.shape[0] - 1
     if t > knots[last]:
@@ -185,7 +185,7 @@ def _spline(knots, coef, final_heading, t):
     return x, y, xd, yd, xdd, ydd, xddd, yddd, final_heading
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def path_derivatives(ref, t):
     """Position of the reference curve and its first three time derivatives.
 
@@ -214,7 +214,7 @@ def path_derivatives(ref, t):
     return _spline(ref.knots, ref.coef, ref.p0, t)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def flat_outputs(x, y, xd, yd, xdd, ydd, xddd, yddd, fallback_heading):
     """Robot reference from the path derivatives, report eqs. (35), (36) corrected.
 
@@ -239,7 +239,7 @@ def flat_outputs(x, y, xd, yd, xdd, ydd, xddd, yddd, fallback_heading):
     return x, y, math.atan2(yd, xd), speed, omega, v_dot, omega_dot
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def reference_state(ref, t):
     """The reference at time t: pose_d, v_d, ω_d, v̇_d, ω̇_d (report eqs. 35, 36).
 
@@ -258,7 +258,7 @@ def reference_state(ref, t):
     return flat_outputs(x, y, xd, yd, xdd, ydd, xddd, yddd, fb)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def reference_table(ref, dt, n_steps):
     """:func:`reference_state` (report eqs. 35, 36) at every step t_k = k·dt of a run,
     k = 0 … n_steps.

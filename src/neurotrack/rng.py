@@ -68,7 +68,7 @@ _TWO_POW_32 = 1 << 32
 # --------------------------------------------------------------- SeedSequence (32-bit words)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _hashmix(value, hash_const):
     """SeedSequence's ``hashmix``: the hashed word and the advanced hash constant.
 
@@ -88,14 +88,14 @@ def _hashmix(value, hash_const):
     return value ^ (value >> _U16), hash_const
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _mix(x, y):
     """SeedSequence's ``mix`` of two 32-bit words (``uint64`` holding 32 bits)."""
     result = (_MIX_MULT_L * x - _MIX_MULT_R * y) & _MASK32
     return result ^ (result >> _U16)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _mix_word(pool, word, hash_const):
     """Mix one entropy word past the pool's size into every pool word (``mix_entropy``'s tail).
 
@@ -110,7 +110,7 @@ def _mix_word(pool, word, hash_const):
     return hash_const
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _mix_int(pool, value, hash_const):
     """Mix a non-negative int64 into the pool as ``_coerce_to_uint32_array`` splits it.
 
@@ -129,7 +129,7 @@ def _mix_int(pool, value, hash_const):
     return hash_const
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _seed_pool(seed, source, part, pool):
     """The entropy pool of ``SeedSequence(seed, spawn_key=(source, part))``.
 
@@ -163,7 +163,7 @@ def _seed_pool(seed, source, part, pool):
     _mix_int(pool, part, hash_const)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _generate_state(pool, out):
     """``SeedSequence.generate_state(len(out), np.uint64)`` from the pool.
 
@@ -189,7 +189,7 @@ def _generate_state(pool, out):
 # --------------------------------------------------------------- PCG64 (128-bit LCG halves)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _mul64(x, y):
     """The full 128-bit product of two uint64, as (high, low) (pcg64.h's ``_pcg_mult64``)."""
     x0, x1 = x & _MASK32, x >> _U32
@@ -200,7 +200,7 @@ def _mul64(x, y):
     return x1 * y1 + (t >> _U32) + (w1 >> _U32), x * y
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _lcg_step(state_hi, state_lo, inc_hi, inc_lo):
     """One PCG64 step, state * PCG_DEFAULT_MULTIPLIER_128 + inc mod 2**128, as (high, low)."""
     hi, lo = _mul64(state_lo, _MULT_LO)
@@ -210,7 +210,7 @@ def _lcg_step(state_hi, state_lo, inc_hi, inc_lo):
     return hi + inc_hi + carry, lo
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _pcg64_seed(seed_words, row):
     """PCG64's seeding from ``generate_state(4, np.uint64)`` (``pcg_setseq_128_srandom_r``).
 
@@ -233,7 +233,7 @@ def _pcg64_seed(seed_words, row):
     row[0], row[1], row[2], row[3] = hi, lo, inc_hi, inc_lo
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def seed_streams(seed, keys, states):
     """Seed one PCG64 stream per spawn key from one integer seed.
 
@@ -275,7 +275,7 @@ def seed_streams(seed, keys, states):
 # this module, delete the caches (the caller's file did not change, so numba reuses them).
 
 
-@njit(cache=True, inline="always")
+@njit("uint64(uint64[:, ::1], int64)", cache=True, forceinline=True)
 def next_uint64(states, i):
     """The next 64 random bits of stream i (``PCG64.random_raw``): step, then XSL-RR output.
 
@@ -298,7 +298,7 @@ def next_uint64(states, i):
     return (value >> rot) | (value << ((_U64 - rot) & _U63))
 
 
-@njit(cache=True, inline="always")
+@njit("float64(uint64[:, ::1], int64)", cache=True, forceinline=True)
 def next_double(states, i):
     """A uniform draw in [0, 1) from stream i (``Generator.random``: ``(u >> 11) * 2**-53``).
 
@@ -316,7 +316,7 @@ def next_double(states, i):
     return float(next_uint64(states, i) >> _U11) * _TWO_POW_M53
 
 
-@njit(cache=True, inline="always")
+@njit("float64(uint64[:, ::1], int64, uint64)", cache=True, forceinline=True)
 def _normal_tail(states, i, negative):
     """The ziggurat's tail beyond r (idx 0): Marsaglia's exponential rejection.
 
@@ -329,7 +329,7 @@ def _normal_tail(states, i, negative):
             return -(ziggurat_nor_r + xx) if negative else ziggurat_nor_r + xx
 
 
-@njit(cache=True, inline="always")
+@njit("float64(uint64[:, ::1], int64)", cache=True, forceinline=True)
 def standard_normal(states, i):
     """A standard normal draw from stream i (``Generator.standard_normal``).
 

@@ -161,7 +161,7 @@ def noise_generators(seed: int) -> tuple:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def seed_noise(seed):
     """A run's streams, seeded in compiled code from its seed.
 
@@ -181,7 +181,7 @@ def seed_noise(seed):
     return states
 
 
-@njit(cache=True, inline="always")
+@njit("void(uint64[:, ::1], int64, float64[:, ::1])", cache=True, forceinline=True)
 def draw_normals(states, s, out):
     """Fill row 0 of ``out`` (shape (1, d)) with the next d standard normals of stream s:
     a step's row of ``Generator.standard_normal((T, d))``."""
@@ -189,7 +189,7 @@ def draw_normals(states, s, out):
         out[0, i] = standard_normal(states, s)
 
 
-@njit(cache=True, inline="always")
+@njit("void(uint64[:, ::1], int64, float64[:, ::1])", cache=True, forceinline=True)
 def draw_uniforms(states, s, out):
     """Fill row 0 of ``out`` (shape (1, d)) with the next d uniform [0, 1) draws of stream
     s: a step's row of ``Generator.random((T, d))``."""
@@ -197,7 +197,7 @@ def draw_uniforms(states, s, out):
         out[0, i] = next_double(states, s)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def draw_noise(generators, n_rows, jitter=False, wheels=False):
     """Draw every random number of a run with NumPy's generators, one row per step.
 
@@ -236,7 +236,7 @@ def draw_noise(generators, n_rows, jitter=False, wheels=False):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sensor_reading(states, row, col, params, normal, faults, j, out):
     """One sensor reading of a true value: noise, dropout and outlier.
 

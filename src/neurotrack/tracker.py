@@ -111,7 +111,7 @@ class TrackerCommand(NamedTuple):
     update: bool
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _control(inputs, k, pose_hat, twist_hat, tau, law, hold, neuron, out, pursuit, lqr):
     """The loop's controller at step k on the estimate: law or hold, torque law, limit.
 

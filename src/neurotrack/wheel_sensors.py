@@ -51,13 +51,13 @@ _PHI_R, _PHI_L, _V_PREV, _W_PREV, _ENC_R, _ENC_L = 0, 1, 2, 3, 4, 5
 _PHI_R_READ, _PHI_L_READ, _BIAS, _COUNT_R, _COUNT_L = 6, 7, 8, 9, 10
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def wheel_speeds(v, w, radius, half_track):
     """Wheel speeds (ω_R, ω_L) = ((v + l ω)/r, (v - l ω)/r), rad/s."""
     return (v + half_track * w) / radius, (v - half_track * w) / radius
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def wheels_start(state, v, w, bias0, phase, sensor):
     """Start the sensor's state at t = 0.
 
@@ -88,7 +88,7 @@ def wheels_start(state, v, w, bias0, phase, sensor):
     state[_BIAS] = sensor.bias0_std * bias0
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def wheels_advance(state, v, w, dt, walk, sensor):
     """Move the true wheel angles and the gyro bias on by one step, to the true [v, ω].
 
@@ -115,7 +115,7 @@ def wheels_advance(state, v, w, dt, walk, sensor):
     state[_BIAS] += sensor.bias_step_std * walk
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def wheels_read(state, w, slip, gyro, first, sensor, out):
     """Take a reading: count the encoders since the last reading and read the gyro.
 
@@ -153,7 +153,7 @@ def wheels_read(state, w, slip, gyro, first, sensor, out):
     return not first
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def wheel_faults(sensor, faults, j, z):
     """Dropout and outlier of the wheel reading taken at step j (in place in ``z``).
 
@@ -181,7 +181,7 @@ def wheel_faults(sensor, faults, j, z):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def take_wheel_reading(buf, k, params, sensor, state, w, draws, b, tau, dt, jitter, j):
     """Take the wheel reading of step k, if one is due, and put it in the twist buffer.
 

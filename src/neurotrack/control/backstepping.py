@@ -15,7 +15,7 @@ from numba import njit
 from neurotrack.params import BIOINSPIRED
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def angular_command(e_l, e_theta, v_d, omega_d, c2, c3):
     """Angular velocity command, report eqs. (46) = (50).
 
@@ -24,7 +24,7 @@ def angular_command(e_l, e_theta, v_d, omega_d, c2, c3):
     return omega_d + c2 * v_d * e_l + c3 * v_d * math.sin(e_theta)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def angular_command_rate(e_l, e_theta, de_l, de_theta, v_d, v_dot_d, omega_dot_d, c2, c3):
     """Time derivative of (46)/(50).
 
@@ -37,7 +37,7 @@ def angular_command_rate(e_l, e_theta, de_l, de_theta, v_d, v_dot_d, omega_dot_d
     )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def shunting_rate(v_s, e_d, a1, b1, d1):
     """Shunting neuron dynamics, report eq. (51).
 
@@ -49,7 +49,7 @@ def shunting_rate(v_s, e_d, a1, b1, d1):
     return -a1 * v_s + (b1 - v_s) * f - (d1 + v_s) * g
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def shunting_step(v_s, e_d, dt, a1, b1, d1):
     """Advance the neuron (51) by dt with e_D held: its exact solution.
 
@@ -64,7 +64,7 @@ def shunting_step(v_s, e_d, dt, a1, b1, d1):
     return v_inf + (v_s - v_inf) * math.exp(-a * dt)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def conventional_command(e_d, e_theta, v_d, c1):
     """Linear velocity command of conventional backstepping, report eq. (45).
 
@@ -73,7 +73,7 @@ def conventional_command(e_d, e_theta, v_d, c1):
     return c1 * e_d + v_d * math.cos(e_theta)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def bioinspired_command(v_s, e_theta, v_d):
     """Linear velocity command of bioinspired backstepping, report eq. (49).
 
@@ -83,7 +83,7 @@ def bioinspired_command(v_s, e_theta, v_d):
     return v_s + v_d * math.cos(e_theta)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def linear_command_rate(drive_rate, e_theta, de_theta, v_d, v_dot_d):
     """Time derivative of (45)/(49): v̇_r = Ḋ + v̇_d cos e_θ - v_d sin e_θ ė_θ.
 
@@ -92,7 +92,7 @@ def linear_command_rate(drive_rate, e_theta, de_theta, v_d, v_dot_d):
     return drive_rate + v_dot_d * math.cos(e_theta) - v_d * math.sin(e_theta) * de_theta
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def kinematic_command(gains, e_d, e_l, e_theta, v_s, v_d, omega_d):
     """Velocity command (v_r, ω_r) of the configured law (eqs. 45-46 or 49-50), m/s, rad/s."""
     if gains.kind == BIOINSPIRED:
@@ -102,7 +102,7 @@ def kinematic_command(gains, e_d, e_l, e_theta, v_s, v_d, omega_d):
     return v_r, angular_command(e_l, e_theta, v_d, omega_d, gains.c2, gains.c3)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def kinematic_command_rate(
     gains, e_d, e_l, e_theta, de_d, de_l, de_theta, v_s, v_d, v_dot_d, omega_dot_d
 ):
@@ -138,7 +138,7 @@ def kinematic_command_rate(
     return v_dot_r, w_dot_r, vs_dot
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def lyapunov_v1(gains, e_d, e_l, e_theta, v_s):
     """Kinematic Lyapunov function, report eq. (52).
 

@@ -150,7 +150,7 @@ def gain_schedule(
     return GainSchedule(v_axis, w_axis, gain, float(v_floor))
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _cell(axis, x):
     """Clamped cell of a uniform axis: (lower node, upper node, weight of the upper in [0, 1])."""
     n = axis.size
@@ -162,7 +162,7 @@ def _cell(axis, x):
     return i, i + 1, (x - axis[i]) / (axis[i + 1] - axis[i])
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def scheduled_gain(schedule, v_d, omega_d):
     """Gain at a reference twist: clamped bilinear interpolation of a :class:`GainSchedule`.
 
@@ -191,7 +191,7 @@ def scheduled_gain(schedule, v_d, omega_d):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _cell_slope(axis, x):
     """Cell of :func:`_cell` and d(weight)/dx: 1/h inside the axis, 0 where x is clamped."""
     i0, i1, w = _cell(axis, x)
@@ -201,7 +201,7 @@ def _cell_slope(axis, x):
     return i0, i1, w, 1.0 / (axis[i1] - axis[i0])
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _entry(gain, row, col, cell):
     """One entry of the interpolated K and of K̇ (see :func:`lqr_law`)."""
     i0, i1, j0, j1, tv, tw, sv, sw, vd_dot, wd_dot = cell
@@ -215,7 +215,7 @@ def _entry(gain, row, col, cell):
     return (1.0 - tv) * lo + tv * hi, (hi - lo) * sv * vd_dot + dk_dw * wd_dot
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _row(gain, row, cell, s):
     """K_row·s and d(K_row·s)/dt for s = (s, ṡ) = (e_D, e_L, sin e_θ, ė_D, ė_L, cos e_θ ė_θ)."""
     k0, kd0 = _entry(gain, row, 0, cell)
@@ -225,7 +225,7 @@ def _row(gain, row, cell, s):
     return u, kd0 * s[0] + kd1 * s[1] + kd2 * s[2] + k0 * s[3] + k1 * s[4] + k2 * s[5]
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def lqr_law(
     v_axis, w_axis, gain, v_floor, e_d, e_l, e_theta, de_d, de_l, de_theta, v_d, w_d, vd_dot, wd_dot
 ):

@@ -223,7 +223,7 @@ class MpcSettings:
         )
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def reference_twists(ref, t0, step, n):
     """The reference twist at the stage times t0 + i·step, i = 0 … n (report eqs. 35, 36).
 
@@ -251,7 +251,7 @@ def reference_twists(ref, t0, step, n):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _gain(b, r, x):
     """K = R⁻¹BᵀX for diagonal R = diag(r), shape (2, 3)."""
     k = np.zeros((2, 3))
@@ -264,7 +264,7 @@ def _gain(b, r, x):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _hurwitz3(c):
     """Whether every eigenvalue of a 3 × 3 matrix has a negative real part (Routh–Hurwitz).
 
@@ -288,7 +288,7 @@ def _hurwitz3(c):
     return p2 > 0.0 and p0 > 0.0 and p2 * p1 > p0
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def newton_kleinman(a, b, q, r, x, iterations):
     """Newton–Kleinman iterations for the continuous Riccati equation, from a stabilising X.
 

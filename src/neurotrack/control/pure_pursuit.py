@@ -66,7 +66,7 @@ STOP_RADIUS = 0.02
 """After a reference's end, the robot stops within this distance of its last point, m."""
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def reference_end(ref):
     """Time at which the reference stops, s: a waypoint spline's last knot, else ``inf``.
 
@@ -84,14 +84,14 @@ def reference_end(ref):
     return np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def path_speed(ref, tau):
     """Reference speed v_d(τ) = |ṗ_d(τ)| of (35), m/s (0 past a waypoint spline's end)."""
     xd, yd = path_derivatives(ref, tau)[2:4]
     return math.sqrt(xd * xd + yd * yd)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _phi_derivatives(ref, tau, x, y):
     """φ'(τ), φ''(τ) of φ = ½|p_d(τ) − p|² (design §2.1): m²/s, m²/s²."""
     # The path's own derivatives: ṗ_d = v_d u(θ_d) and p̈_d = v̇_d u(θ_d) + v_d ω_d u⊥(θ_d)
@@ -101,7 +101,7 @@ def _phi_derivatives(ref, tau, x, y):
     return dx * xd + dy * yd, xd * xd + yd * yd + dx * xdd + dy * ydd
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _newton_projection(ref, tau, x, y, t_hi):
     """Newton steps on φ' = 0 from τ, each clamped to ±MAX_STEP and to [0, t_hi], s."""
     for _ in range(PROJECTION_STEPS):
@@ -117,7 +117,7 @@ def _newton_projection(ref, tau, x, y, t_hi):
     return tau
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def projection(ref, tau_prev, x, y):
     """Reference time of the point of the curve nearest the robot, warm-started (design §2.1).
 
@@ -146,7 +146,7 @@ def projection(ref, tau_prev, x, y):
     return min(max(tau, tau_prev), t_hi)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def initial_projection(ref, x, y, t_end):
     """First projection, without a warm start: coarse scan, then Newton (design §2.1).
 
@@ -180,7 +180,7 @@ def initial_projection(ref, x, y, t_end):
     return _newton_projection(ref, best_tau, x, y, t_ref)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _lookahead_root(ref, tau_p, dist2_p, v_p, x, y, l_d):
     """:func:`lookahead` given d² = |p_d(τ_p) − p|² (m²) and v_d(τ_p) (m/s) at the projection."""
     t_ref = reference_end(ref)
@@ -205,7 +205,7 @@ def _lookahead_root(ref, tau_p, dist2_p, v_p, x, y, l_d):
     return tau
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def lookahead(ref, tau_p, x, y, l_d):
     """Reference time of the look-ahead point (design §2.2).
 
@@ -235,7 +235,7 @@ def lookahead(ref, tau_p, x, y, l_d):
     return _lookahead_root(ref, tau_p, dist2_p, math.sqrt(xd_p * xd_p + yd_p * yd_p), x, y, l_d)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def lookahead_distance(v_d, lookahead_time, lookahead_min, lookahead_max):
     """Velocity-scaled look-ahead distance L_d = clamp(T_L v_d, L_min, L_max), m (Nav2).
 
@@ -245,7 +245,7 @@ def lookahead_distance(v_d, lookahead_time, lookahead_min, lookahead_max):
     return min(max(lookahead_time * v_d, lookahead_min), lookahead_max)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def along_track_lag(ref, tau_p, t, v_p):
     """Arc length e_s = ∫_{τ_p}^{t} v_d dτ by Simpson's rule, m (positive when behind).
 
@@ -267,7 +267,7 @@ def along_track_lag(ref, tau_p, t, v_p):
     return (t_u - tau_p) / 6.0 * (v_p + 4.0 * v_mid + v_u)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def arc_curvature(x, y, theta, x_l, y_l):
     """Curvature of the arc through the robot, tangent to its heading, ending at the target.
 
@@ -286,7 +286,7 @@ def arc_curvature(x, y, theta, x_l, y_l):
     return 2.0 * y_r / chord2
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def regulated_speed(v_0, kappa, min_radius, regulated_min_speed):
     """Nav2's ``curvatureConstraint`` with its speed floor, design §2.4 step 2, m/s.
 
@@ -299,7 +299,7 @@ def regulated_speed(v_0, kappa, min_radius, regulated_min_speed):
     return v_0
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def pursuit_arc(
     ref,
     t,
@@ -382,7 +382,7 @@ def pursuit_arc(
     return max(v_1, v_lo), omega_1, kappa, tau_l
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def command_filter(v_1, omega_1, v_f, omega_f, period, filter_time):
     """First-order command filter, forward Euler at the control period (design §2.5).
 
@@ -414,7 +414,7 @@ def command_filter(v_1, omega_1, v_f, omega_f, period, filter_time):
     return v_f, omega_f, v_dot, omega_dot, v_f + period * v_dot, omega_f + period * omega_dot
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def pursuit_command(
     ref,
     t,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def torque_law(v_r, omega_r, v_dot_r, omega_dot_r, v, omega, robot, c4, c5):
     """Wheel torques that make the velocity error decay, report eqs. (55), (56) corrected.
 
@@ -46,7 +46,7 @@ def torque_law(v_r, omega_r, v_dot_r, omega_dot_r, v, omega, robot, c4, c5):
     return linear + angular, linear - angular
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def lyapunov_v2(v1, v_r, omega_r, v, omega):
     """Lyapunov function of the torque loop, report eq. (59): V2 = V1 + ½e_v² + ½e_ω²."""
     ev = v_r - v

@@ -7,7 +7,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def wrap_angle(a):
     """Wrap an angle to [-π, π), rad.
 
@@ -26,7 +26,7 @@ def wrap_angle(a):
     return a
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def tracking_error(x, y, theta, x_d, y_d, theta_d):
     """Tracking error in the body frame, report eq. (33) corrected.
 
@@ -52,7 +52,7 @@ def tracking_error(x, y, theta, x_d, y_d, theta_d):
     return c * ex + s * ey, -s * ex + c * ey, wrap_angle(theta_d - theta)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def error_rates(e_d, e_l, e_theta, v, omega, v_d, omega_d):
     """Error dynamics, report eq. (34).
 

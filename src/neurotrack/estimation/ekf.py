@@ -14,7 +14,7 @@ from numba import njit
 from neurotrack.estimation.pose_model import pose_motion, pose_motion_jacobian
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def ekf_predict(x, p, v, omega, dt, model, q, x_out, p_out, work):
     """EKF prediction through the motion model (43 or an arc).
 

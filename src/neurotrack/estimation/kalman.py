@@ -34,7 +34,7 @@ from neurotrack.estimation.linalg import (
 )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def kf_predict(x, p, b, u, q, x_out, p_out):
     """KF prediction with A = I, report eqs. (3), (4), (38), (39).
 
@@ -64,7 +64,7 @@ def kf_predict(x, p, b, u, q, x_out, p_out):
             p_out[i, j] = p[i, j] + q[i, j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def kf_predict_drag(x, p, b, u, q, drag, friction, x_out, p_out):
     """KF prediction with a linear drag, a torque-loaded Coulomb friction and a turn drag.
 
@@ -138,7 +138,7 @@ def kf_predict_drag(x, p, b, u, q, drag, friction, x_out, p_out):
     p_out[1, 0] = 0.5 * (m01 + m10) + q[1, 0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def kf_update(x, p, z, r, gate, x_out, p_out):
     """KF update with a direct reading of [v, ω], report eqs. (5), (6), (40)-(42).
 
@@ -195,7 +195,7 @@ def kf_update(x, p, z, r, gate, x_out, p_out):
     return nis, True
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def identity_update(x, p, z, r, angle, gate, x_out, p_out, work):
     """Kalman update for a direct measurement z = x + noise (H = I), eqs. (5), (6), (40)-(42).
 

@@ -14,14 +14,14 @@ from numba import njit
 # Copies as loops, not slice assignments (``dst[:] = src``): numba compiles a slice
 # assignment's broadcasting and its error message for each array type it meets, about 0.3 s
 # each of a cold start and 0.8 s more for the first (the message's string code).
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def copy_vector(dst, src):
     """``dst[i] = src[i]`` for each i of ``dst``; ``src`` at least as long."""
     for i in range(dst.shape[0]):
         dst[i] = src[i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def copy_matrix(dst, src):
     """``dst[i, j] = src[i, j]`` for each (i, j) of ``dst``; ``src`` at least as large."""
     for i in range(dst.shape[0]):
@@ -29,7 +29,7 @@ def copy_matrix(dst, src):
             dst[i, j] = src[i, j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def cholesky3(a00, a10, a20, a11, a21, a22):
     """Lower Cholesky factor L of a symmetric 3×3 matrix, L Lᵀ = a, on scalars.
 
@@ -64,7 +64,7 @@ def cholesky3(a00, a10, a20, a11, a21, a22):
     return True, l00, l10, l20, l11, l21, math.sqrt(d2)
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def cholesky_lower(a, out):
     """Lower Cholesky factor L of a symmetric matrix, L Lᵀ = a, for n ≤ 3.
 
@@ -102,7 +102,7 @@ def cholesky_lower(a, out):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def spd_inverse(a, out, work):
     """Inverse of a symmetric positive-definite matrix through its Cholesky factor.
 
@@ -140,7 +140,7 @@ def spd_inverse(a, out, work):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def symmetrize(p):
     """Replace p by (p + pᵀ)/2 in place: rounding makes updated covariances drift apart."""
     n = p.shape[0]
@@ -151,7 +151,7 @@ def symmetrize(p):
             p[j, i] = m
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def repair_covariance(p, work):
     """Make a covariance positive definite in place; count the repairs made.
 
@@ -188,7 +188,7 @@ def repair_covariance(p, work):
     return 1
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def matmul(a, b, out):
     """out = a b for small dense matrices (``out`` must not alias ``a`` or ``b``)."""
     for i in range(a.shape[0]):
@@ -199,7 +199,7 @@ def matmul(a, b, out):
             out[i, j] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def sub_matmul_t(c, a, b, out):
     """out = c - a bᵀ for small dense matrices (``out`` may alias ``c`` only)."""
     for i in range(c.shape[0]):
@@ -210,7 +210,7 @@ def sub_matmul_t(c, a, b, out):
             out[i, j] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def quadratic_form(y, m):
     """yᵀ M y."""
     acc = 0.0

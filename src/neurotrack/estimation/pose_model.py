@@ -33,7 +33,7 @@ quotients cancel: at 0.1 the series' first omitted terms are 3e-18 (sinc) and 1e
 (derivative), and the derivative's quotient loses about 3e-14 relative."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sinc(h):
     """sin(h)/h and its derivative (cos h - sinc h)/h, exact at h = 0 (1 and 0)."""
     if abs(h) < _SERIES:
@@ -45,7 +45,7 @@ def sinc(h):
     return s, (math.cos(h) - s) / h
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def motion_input(model, v, omega, twist_prior):
     """The [v, ω] that drives the motion model over step k-1 → k.
 
@@ -69,7 +69,7 @@ def motion_input(model, v, omega, twist_prior):
     return v, omega
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def pose_motion(x, y, theta, v, omega, dt, model):
     """One step of the unicycle, the filters' process model f (see the module docstring).
 
@@ -100,7 +100,7 @@ def pose_motion(x, y, theta, v, omega, dt, model):
     return x + d * math.cos(theta + h), y + d * math.sin(theta + h), theta + omega * dt
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def pose_motion_jacobian(theta, v, omega, dt, model, out):
     """∂f/∂p of :func:`pose_motion` at (θ, v, ω), written into ``out`` (3×3), for the EKF.
 
@@ -118,7 +118,7 @@ def pose_motion_jacobian(theta, v, omega, dt, model, out):
     out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def input_noise_cov(theta, v, omega, dt, model, q_input, q_floor, out):
     """Pose process noise from the velocity input's error, G diag(q) Gᵀ + Q_floor.
 

@@ -66,7 +66,7 @@ T_LATEST_TWIST, T_LATEST_POSE, T_REJECTED_TWIST, T_REJECTED_POSE = 0, 1, 2, 3
 the number of consecutive rejected readings per sensor."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def ring(i, b):
     """The row of stamp ``i`` (>= 0) in a ring of ``b`` rows, ``i % b``.
 
@@ -76,7 +76,7 @@ def ring(i, b):
     return 0 if b == 1 else i % b
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def buffer_rows(max_delay, history, lag_handling):
     """Rows of a reading buffer and of the filter history, from the steps they must span.
 
@@ -100,7 +100,7 @@ def buffer_rows(max_delay, history, lag_handling):
     return max_delay + 1
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def new_buffers(max_delay, history, lag_handling, n_twist):
     """The arrays of the readings' way to the filters, empty, for a run or a tracker.
 
@@ -132,7 +132,7 @@ def new_buffers(max_delay, history, lag_handling, n_twist):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def take_reading(buf, k, params, truth, col, normal, faults, jitter, j):
     """Take the reading of step k, if one is due, and put it in the buffer to arrive later.
 
@@ -171,7 +171,7 @@ def take_reading(buf, k, params, truth, col, normal, faults, jitter, j):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def send(row, k, params, jitter, j):
     """Put the reading of stamp k in ``row`` on its way: its arrival step is k + latency +
     its jitter (uniform on {0, …, ``params.jitter``} from the draw ``jitter[j]``)."""
@@ -183,7 +183,7 @@ def send(row, k, params, jitter, j):
     row[B_STATE] = PENDING
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def arrivals(buf, k, period, max_delay, stamps):
     """The readings that arrive at step k, in the order of their stamps.
 
@@ -225,7 +225,7 @@ def arrivals(buf, k, period, max_delay, stamps):
     return n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def predict_filters(
     est,
     dt,
@@ -324,7 +324,7 @@ def predict_filters(
     return repairs
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force, encoders, resets):
     """Fuse a [v, ω] reading: the KF update (5), (6), (40)-(42) gated on its NIS, or with
     no velocity filter the reading itself.
@@ -373,7 +373,7 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force, encoders, rese
 # The rare paths of the fusions (the encoders + gyro sensor, a gate reset) are ordinary
 # functions, compiled once: the fusions are inlined (numba IR inlining) into the loop and
 # into the replay, and each inlined copy is typed, lowered and optimised again.
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force, resets):
     """:func:`fuse_twist` with the encoders + gyro sensor (same arguments and result)."""
     model = est.wheel_filter
@@ -388,7 +388,7 @@ def _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force, reset
     return nis, False, True
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _force_twist(est, twist_hat, twist_cov, reading):
     """A gate reset of the [v, ω] KF: its covariance grown by the initial one, the reading
     fused ungated."""
@@ -398,7 +398,7 @@ def _force_twist(est, twist_hat, twist_cov, reading):
     kf_update(twist_hat, twist_cov, reading, est.kf_r, math.inf, twist_hat, twist_cov)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work, resets, ekf):
     """Fuse a pose reading [x, y, θ]: the UKF update (18)-(24) or the EKF's (H = I), gated
     on its NIS.
@@ -433,7 +433,7 @@ def fuse_pose(est, ukf, pose_hat, pose_cov, reading, force, work, resets, ekf):
     return nis, False, True, repairs + forced
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def _force_pose(est, ukf, pose_hat, pose_cov, reading, work, ekf):
     """A gate reset of the pose filter: its covariance grown by the initial one, the
     reading fused ungated; returns the covariance repairs."""
@@ -444,7 +444,7 @@ def _force_pose(est, ukf, pose_hat, pose_cov, reading, work, ekf):
     return repairs
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _pose_update(est, ukf, pose_hat, pose_cov, reading, gate, work, ekf):
     pose_new, pose_cov_new, sig, _, work3 = work
     repairs = 0
@@ -472,7 +472,7 @@ def _pose_update(est, ukf, pose_hat, pose_cov, reading, gate, work, ekf):
     return nis, ok, repairs
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def save_prior(history, slot, pose_hat, pose_cov, twist_hat, twist_cov):
     """Keep the filters' priors of a step in row ``slot`` of ``history``."""
     row = history[slot]
@@ -493,7 +493,7 @@ def save_prior(history, slot, pose_hat, pose_cov, twist_hat, twist_cov):
             n += 1
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def restore_prior(history, slot, pose_hat, pose_cov, twist_hat, twist_cov):
     """Put back the priors :func:`save_prior` kept in row ``slot``."""
     row = history[slot]
@@ -514,14 +514,14 @@ def restore_prior(history, slot, pose_hat, pose_cov, twist_hat, twist_cov):
             n += 1
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def history_width(n_twist):
     """Columns of a filter-history row: the pose mean and covariance, the twist mean and
     covariance (the process noise is recomputed by the replay's predictions)."""
     return 3 + 9 + n_twist + n_twist * n_twist
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def fuse_buffered(
     row, is_pose, est, use_kf, ukf, mean, cov, gate_reset, timing, work, encoders, resets, ekf
 ):
@@ -579,7 +579,7 @@ def fuse_buffered(
     return nis, 1, repairs
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def fuse_stamp(
     m,
     twist_buf,
@@ -636,7 +636,7 @@ def fuse_stamp(
     return nis_twist, nis_pose, rejected, repairs
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def replay(
     first,
     k,
@@ -713,7 +713,7 @@ def replay(
     return nis_twist, nis_pose, rejected, repairs
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _note_arrivals(buf, k, n, stamps, latest, lag, history, out):
     """Mark the n readings arriving at k and count them; copy the last one into ``out``.
 
@@ -744,7 +744,7 @@ def _note_arrivals(buf, k, n, stamps, latest, lag, history, out):
     return first, late, disorder, old
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def receive(
     k,
     lag,

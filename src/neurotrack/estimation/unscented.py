@@ -56,7 +56,7 @@ def sigma_weights(n: int, alpha: float, beta: float, kappa: float):
     return wm, wc, n + lam
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _scaled_cholesky(p, scale):
     """:func:`cholesky3` of scale·p (3×3): (ok, l00, l10, l20, l11, l21, l22)."""
     return cholesky3(
@@ -69,7 +69,7 @@ def _scaled_cholesky(p, scale):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sigma_points(x, p, n_plus_lambda, out, work):
     """Scaled sigma points around a pose (x, P), report eqs. (10), (12), (14) corrected.
 
@@ -111,7 +111,7 @@ def sigma_points(x, p, n_plus_lambda, out, work):
     return repairs
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov):
     """Weighted mean and covariance of 3-component sigma points, given the angle's mean.
 
@@ -152,7 +152,7 @@ def weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov):
     cov[1, 2] = cov[2, 1] = c12
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def unscented_transform(sigmas, wm, wc, noise, angle, mean, cov):
     """Mean and covariance of weighted sigma points, report eqs. (17), (18), (20), (21).
 
@@ -188,7 +188,7 @@ def unscented_transform(sigmas, wm, wc, noise, angle, mean, cov):
     weighted_moments(sigmas, wm, wc, noise, angle, angle_mean, mean, cov)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def ukf_predict(
     x, p, v, omega, dt, model, q, wm, wc, n_plus_lambda, x_out, p_out, sig, sig_f, work
 ):
@@ -246,7 +246,7 @@ def ukf_predict(
     return repairs
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def ukf_update(x, p, z, r, wm, wc, n_plus_lambda, gate, x_out, p_out, sig, work):
     """UKF update with the pose measurement (44), report eqs. (19)-(24) corrected.
 

@@ -47,7 +47,7 @@ from neurotrack.params import (
 )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def wheel_kf_predict(x, p, b, u, q, q_bias, x_out, p_out):
     """Prediction of [v, ω, b_g]: :func:`kf_predict` on [v, ω], b_g held, P₂₂ += q_bias.
 
@@ -72,7 +72,7 @@ def wheel_kf_predict(x, p, b, u, q, q_bias, x_out, p_out):
     p_out[2, 2] = p[2, 2] + q_bias
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def wheel_measurement(x, radius, half_track, wheel_var, wheel_cov, slip_var, gyro_var, h, r):
     """H and R of an encoders + gyro reading at the prior ``x`` (see the module text).
 
@@ -106,7 +106,7 @@ def wheel_measurement(x, radius, half_track, wheel_var, wheel_cov, slip_var, gyr
     r[2, 2] = gyro_var
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def encoder_to_end(z, b, u, dt, read_time, radius, half_track, z_out):
     """Move the encoders' mean wheel speeds to the end of their period.
 
@@ -136,7 +136,7 @@ def encoder_to_end(z, b, u, dt, read_time, radius, half_track, z_out):
     z_out[2] = z[2]
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def linear_update(x, p, z, h, r, gate, x_out, p_out, work):
     """Kalman update of a linear reading z = H x + noise, in Joseph form, gated on its NIS.
 
@@ -224,13 +224,13 @@ def linear_update(x, p, z, h, r, gate, x_out, p_out, work):
     return nis, True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def implied_twist(z, radius, half_track):
     """The [v, ω] the encoders' wheel speeds imply: (r(ω_R + ω_L)/2, r(ω_R - ω_L)/(2l))."""
     return 0.5 * radius * (z[0] + z[1]), 0.5 * radius * (z[0] - z[1]) / half_track
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def fuse_wheels(model, use_kf, twist_hat, twist_cov, reading, gate):
     """Fuse an encoders + gyro reading (ω̃_R, ω̃_L, g) into the twist filter.
 

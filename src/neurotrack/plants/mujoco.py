@@ -173,21 +173,21 @@ def build_plant(scenario) -> PhysicsPlant:
     return PhysicsPlant(model, data, record)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def yaw(qpos):
     """Yaw of the chassis, atan2(2(q_w q_z + q_x q_y), 1 - 2(q_y² + q_z²)), rad in (-π, π]."""
     qw, qx, qy, qz = qpos[3], qpos[4], qpos[5], qpos[6]
     return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def up_cosine(qpos):
     """Cosine of the angle between the chassis' up axis and the vertical,
     1 - 2(q_x² + q_y²)."""
     return 1.0 - 2.0 * (qpos[4] * qpos[4] + qpos[5] * qpos[5])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def chassis_state(qpos, qvel, twist_source, r, l):
     """The plant's truth (x, y, θ, v, ω) read off the MuJoCo state.
 
@@ -228,7 +228,7 @@ def chassis_state(qpos, qvel, twist_source, r, l):
 # An ordinary call, not inlined into the loop: the MuJoCo plant is the rare case and
 # mj_step costs far more than a call, while inlined it made the loop, which numba types
 # and lowers as one function, bigger to compile on every first run.
-@njit(cache=True)
+@njit(cache=True, forceinline=False)
 def mujoco_advance(plant, qpos, qvel, ctrl, xfrc, t, dt, tau_r, tau_l, a_v, a_w, robot, dist):
     """Advance the MuJoCo robot over one control step [t, t + dt).
 
