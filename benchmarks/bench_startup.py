@@ -7,6 +7,11 @@ numba cache (a new ``NUMBA_CACHE_DIR`` per command, so the project's own cache i
 nor touched): what the first use after a fresh install costs, nearly all of it numba compiling
 the kernels the command needs. "Warm" is the same command again, loading those kernels from
 that cache. Outputs go to a temporary directory.
+
+The last row, "presets", is ``neurotrack run --no-plots`` of each preset but the MuJoCo ones,
+one process after the other on one cache, as a user trying them in turn: most of the presets
+use a feature of the loop that the others do not (the encoders, faults, the actuator chain),
+so each compiles a loop of its own, and the kernels those loops share are compiled once.
 """
 
 from __future__ import annotations
@@ -22,24 +27,34 @@ from pathlib import Path
 
 from bench_core import cpu_model
 
+PRESETS = ("actuated", "encoders", "faults", "figure8", "line", "noisy", "report",
+           "sharp_turn", "velocity_jump")  # fmt: skip
+"""The presets of the "presets" row: all but the two MuJoCo ones."""
 
-def commands(out: Path) -> dict[str, list[str]]:
-    """The command lines timed, each writing under ``out``."""
+
+def commands(out: Path) -> dict[str, list[list[str]]]:
+    """The command lines timed, each writing under ``out``; a row's lines run in turn."""
     return {
-        "run": ["run", "--quiet", "--out", str(out / "run")],
-        "montecarlo": ["montecarlo", "--runs", "100", "--quiet", "--out", str(out / "mc")],
-        "tune": [
+        "run": [["run", "--quiet", "--out", str(out / "run")]],
+        "montecarlo": [["montecarlo", "--runs", "100", "--quiet", "--out", str(out / "mc")]],
+        "tune": [[
             "tune", "report", "--param", "controller.c1=0.5:5", "--objective", "position_rmse",
             "--trials", "8", "--runs-per-trial", "4", "--quiet", "--out", str(out / "tune"),
+        ]],
+        "presets": [
+            ["run", name, "--no-plots", "--quiet", "--out", str(out / "presets" / name)]
+            for name in PRESETS
         ],
     }  # fmt: skip
 
 
-def wall(argv: list[str], cache: Path) -> float:
-    """Wall time of ``python -m neurotrack.cli argv`` with numba's cache in ``cache``, s."""
+def wall(lines: list[list[str]], cache: Path) -> float:
+    """Wall time of ``python -m neurotrack.cli argv`` for each argv of ``lines`` in turn, with
+    numba's cache in ``cache``, s."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "MPLBACKEND": "Agg"}
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "neurotrack.cli", *argv], env=env, check=True)
+    for argv in lines:
+        subprocess.run([sys.executable, "-m", "neurotrack.cli", *argv], env=env, check=True)
     return time.perf_counter() - t0
 
 
@@ -52,7 +67,7 @@ def main() -> None:
         f"python {platform.python_version()}"
     )
     print(f"{'command':<12}{'cold (s)':>10}{'warm (s)':>10}")
-    for name in ("run", "montecarlo", "tune"):
+    for name in ("run", "montecarlo", "tune", "presets"):
         colds, warms = [], []
         for _ in range(args.repeats):
             with tempfile.TemporaryDirectory() as tmp:

@@ -1,10 +1,9 @@
 """Borrowed views of arrays for the compiled loop: the same data, no reference counting.
 
-numba counts the references of every array it hands to a function that is not inlined by
-LLVM, and of every array (also inside a record such as the ``Estimator``) handed to an
-``inline="always"`` function: an atomic increment and decrement, about 12-14 ns an array
-(``benchmarks/README.md``).  The loop hands its records and state to the filter steps at
-every step, some 60 arrays a step, so that this traffic cost more than the filters' math.
+numba counts the references of every array it hands to a function (also inside a record such
+as the ``Estimator``), inlined or not: an atomic increment and decrement, about 12-14 ns an
+array (``benchmarks/README.md``).  The loop hands its records and state to the filter steps
+at every step, some 60 arrays a step, so that this traffic cost more than the filters' math.
 
 :func:`lend` returns its argument with every array in it (in nested tuples and records too)
 replaced by a view of the same data that holds no reference (a null meminfo): numba's

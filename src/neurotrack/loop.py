@@ -11,12 +11,18 @@ filters fuse those that arrive (``neurotrack.estimation.timing``, whose function
 :class:`neurotrack.tracker.Tracker` calls too), the estimate seam feeds the controller
 (:func:`compiled_law`, reference through saturation), :func:`_judge` and :func:`_log_row`
 record the step, the plant steps and :func:`_next_state` steps the neuron.  The step
-functions of the controller and the log are ``inline="always"`` and take scalars and
-tuples of scalars; so are the filter steps (``predict_filters``, ``receive``), whose
-rare replay (``refilter``) is an ordinary call.  numba counts the references of each array
-handed to a function or an inlined one (also inside a record such as the ``Estimator``), an
-atomic round trip each, so :func:`run_stretch` first lends itself its inputs, state and
-log (``neurotrack.lend``): the same data with no reference counted.
+functions of the controller and the log take scalars and tuples of scalars and are inlined
+into the loop by LLVM (``forceinline=True``); so are the filter steps (``predict_filters``,
+``receive``), whose rare replay (``refilter``) is an ordinary call.  numba compiles each of
+them once, as a function of its own that every loop links, and LLVM inlines it into each.
+numba counts the references of each array handed to a function, inlined or not (also
+inside a record such as the ``Estimator``), an atomic round trip each, so
+:func:`run_stretch` first lends itself its inputs, state and log (``neurotrack.lend``): the
+same data with no reference counted.
+
+Every kernel says whether it is inlined (``forceinline=True`` or ``False``): numba hands the
+flag down to a kernel it first compiles from inside an inlined one, so that a kernel left
+unmarked would be inlined or not depending on which caller compiled it first.
 
 Compiling the loop is most of a first run's time, so the features a run may not use (the
 replay, pure pursuit, LQR, the encoders + gyro sensor, the gate reset, the EKF) are arguments of

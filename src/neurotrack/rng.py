@@ -268,11 +268,16 @@ def seed_streams(seed, keys, states):
 
 # ------------------------------------------------------------------------------- the draws
 #
-# Inlined into the caller (numba IR inlining): as a call, a draw pays for handing ``states``
-# across the boundary (a reference-count round trip, and the call itself), which measured
-# about as much as the ziggurat; inlined, a normal costs what numba's own Generator method does
-# (benchmarks/bench_rng.py). A caller's numba cache then holds a copy of them: after editing
-# this module, delete the caches (the caller's file did not change, so numba reuses them).
+# Inlined into the caller (forceinline: LLVM inlines them): as a call, a draw pays for handing
+# ``states`` across the boundary (a reference-count round trip, and the call itself), which
+# measured about as much as the ziggurat; inlined, a normal costs what numba's own Generator
+# method does (benchmarks/bench_rng.py). A caller's numba cache then holds a copy of them:
+# after editing this module, delete the caches (the caller's file did not change, so numba
+# reuses them).
+#
+# Each has one signature: the loop names its streams by constants, which numba would type as
+# literals and compile one copy of each draw for each stream (nine of next_uint64); LLVM
+# folds the stream's constant into each inlined copy all the same.
 
 
 @njit("uint64(uint64[:, ::1], int64)", cache=True, forceinline=True)

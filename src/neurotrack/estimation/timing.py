@@ -371,8 +371,8 @@ def fuse_twist(est, use_kf, twist_hat, twist_cov, reading, force, encoders, rese
 
 
 # The rare paths of the fusions (the encoders + gyro sensor, a gate reset) are ordinary
-# functions, compiled once: the fusions are inlined (numba IR inlining) into the loop and
-# into the replay, and each inlined copy is typed, lowered and optimised again.
+# calls (forceinline=False): the fusions are inlined into the loop and into the replay, and
+# each inlined copy of a path is optimised again.
 @njit(cache=True, forceinline=False)
 def _fuse_wheel_reading(est, use_kf, twist_hat, twist_cov, reading, force, resets):
     """:func:`fuse_twist` with the encoders + gyro sensor (same arguments and result)."""

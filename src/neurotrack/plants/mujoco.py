@@ -226,8 +226,8 @@ def chassis_state(qpos, qvel, twist_source, r, l):
 
 
 # An ordinary call, not inlined into the loop: the MuJoCo plant is the rare case and
-# mj_step costs far more than a call, while inlined it made the loop, which numba types
-# and lowers as one function, bigger to compile on every first run.
+# mj_step costs far more than a call, while inlined it made the loop bigger to compile on
+# every first run.
 @njit(cache=True, forceinline=False)
 def mujoco_advance(plant, qpos, qvel, ctrl, xfrc, t, dt, tau_r, tau_l, a_v, a_w, robot, dist):
     """Advance the MuJoCo robot over one control step [t, t + dt).
