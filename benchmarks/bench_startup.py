@@ -9,9 +9,10 @@ the kernels the command needs. "Warm" is the same command again, loading those k
 that cache. Outputs go to a temporary directory.
 
 The last row, "presets", is ``neurotrack run --no-plots`` of each preset but the MuJoCo ones,
-one process after the other on one cache, as a user trying them in turn: most of the presets
-use a feature of the loop that the others do not (the encoders, faults, the actuator chain),
-so each compiles a loop of its own, and the kernels those loops share are compiled once.
+one process after the other on one cache, as a user trying them in turn. Two of them use
+features of the loop that the others do not (``encoders`` the encoders + gyro sensor,
+``faults`` the replay and the gate reset), so the nine compile three loops, and the kernels
+those loops share are compiled once.
 """
 
 from __future__ import annotations
