@@ -137,7 +137,7 @@ def main() -> None:
     print(f"{'neurotrack, 1 robot (run_loop, 2000 s)':<54}{one:>14.3e}{one / fp:>11.0f}x")
     label = "neurotrack, 1 robot (simulate(), report 30 s)"
     print(f"{label:<54}{whole:>14.3e}{whole / fp:>11.0f}x")
-    print(f"{'neurotrack, 10^4 robots (prange)':<54}{many:>14.3e}{many / fp:>11.0f}x")
+    print(f"{'neurotrack, 10^4 robots (a thread per core)':<54}{many:>14.3e}{many / fp:>11.0f}x")
     print("targets (issue 16): simulate() >= 2e6; 10^4 robots >= 1e7 (about 4500x FilterPy)")
     sizes = [n for n in (1, 10, 100, 1_000, 10_000, 100_000) if n <= args.max_n]
     walls = []

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from neurotrack import batch as batch_module
 from neurotrack import load_scenario, simulate
 from neurotrack.batch import METRIC_NAMES, SEED_LIMIT, check_seeds, simulate_batch
 from neurotrack.errors import InputError
@@ -57,6 +58,32 @@ def test_results_do_not_depend_on_batch_size_or_threads(scenario):
     assert np.array_equal(a.metrics[2], c.metrics[0], equal_nan=True)
     assert np.array_equal(a.metrics[1], a.metrics[3], equal_nan=True)  # same seed twice
     assert not np.array_equal(a.metrics[0], a.metrics[1])
+
+
+@pytest.mark.parametrize("n_runs,threads", [(3, 5), (7, 3)])
+def test_every_split_of_the_robots_among_threads_gives_the_same_batch(scenario, n_runs, threads):
+    # More threads than robots, and ranges of unequal size: every robot's rows are its own.
+    one = simulate_batch(scenario, n_runs=n_runs, threads=1, keep_every=10)
+    split = simulate_batch(scenario, n_runs=n_runs, threads=threads, keep_every=10)
+    for name in ("metrics", "diverged", "position_error", "nees"):
+        assert getattr(one, name).tobytes() == getattr(split, name).tobytes(), name
+
+
+def test_the_threads_cover_the_robots_once_and_a_failure_in_any_is_raised(monkeypatch):
+    calls = []
+
+    def run_batch(first, last, *arguments):
+        calls.append((first, last, arguments))
+        if first > 0 and arguments == ("fail",):
+            raise ValueError(f"robots {first}..{last - 1}")
+
+    monkeypatch.setattr(batch_module, "run_batch", run_batch)
+    with pytest.raises(ValueError, match="robots"):
+        batch_module._run_in_threads(10, 3, ("fail",))
+    assert sorted(calls) == [(0, 3, ("fail",)), (3, 7, ("fail",)), (7, 10, ("fail",))]
+    calls.clear()
+    batch_module._run_in_threads(2, 8, ())
+    assert sorted(calls) == [(0, 1, ()), (1, 2, ())]
 
 
 def test_kept_series_are_the_single_runs_rows(scenario):

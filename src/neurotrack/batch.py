@@ -1,7 +1,8 @@
-"""Many robots in one compiled call: Monte Carlo over noise realisations.
+"""Many robots in a compiled call per thread: Monte Carlo over noise realisations.
 
 Every robot of a batch runs the single-robot loop (:func:`neurotrack.loop.run_stretch`)
-with its own seed: inside a ``prange`` over robots, each robot seeds its own streams from
+with its own seed: the robots are split into one range per thread, each run by a compiled
+loop over its robots (:func:`run_batch`), and each robot seeds its own streams from
 its seed (:func:`neurotrack.sensors.seed_noise`, the same streams as a single run, no
 Python object per robot) and runs the loop with no record: its metrics are accumulated as
 the loop writes each row (:func:`neurotrack.metrics.metrics_add`, the step
@@ -13,13 +14,15 @@ machine, and memory is O(N) plus the kept rows.
 
 from __future__ import annotations
 
+import itertools
 import json
+import threading
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from numba import get_num_threads, njit, prange, set_num_threads
+from numba import get_num_threads, njit
 
 from neurotrack.errors import InputError
 from neurotrack.layout import C_ED, C_EL, C_NEES, METRIC_NAMES, N_COLUMNS, N_METRICS
@@ -105,8 +108,13 @@ def _positive_int(name: str, value) -> int:
     return int(value)
 
 
-@njit(cache=True, parallel=True, forceinline=False)
+# nogil, not parallel=True: the robots are split among Python threads
+# (:func:`_run_in_threads`). numba's parallel loop compiled the whole loop's code into its
+# kernel twice over (about 13 s of a cold `montecarlo`, against 3-4 s as a plain loop).
+@njit(cache=True, nogil=True, forceinline=False)
 def run_batch(
+    first,
+    last,
     robot,
     gains,
     ref,
@@ -138,10 +146,15 @@ def run_batch(
     position_error,
     nees,
 ):
-    """Run one robot per entry of ``generators`` in parallel; keep metrics only.
+    """Run robots ``first`` to ``last - 1`` one after the other; keep metrics only.
+
+    Several threads call it at once on disjoint ranges of robots (:func:`_run_in_threads`):
+    each writes only its robots' rows of the outputs.
 
     Parameters
     ----------
+    first, last : int
+        The range of robots (rows of the outputs) to run.
     robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant,
     actuator, schedule, wheels, references
         The fields of the :class:`neurotrack.loop.LoopInputs` shared by every robot (the
@@ -172,7 +185,7 @@ def run_batch(
     # The reference is the same for every robot: computed once, not once a robot.
     if references.shape[0] == 0:
         references = reference_table(ref, sim.dt, sim.n_steps)
-    for i in prange(metrics.shape[0]):
+    for i in range(first, last):
         inputs = LoopInputs(
             robot,
             gains,
@@ -328,7 +341,7 @@ def simulate_batch(
     keep_every : int, optional
         Also keep every k-th row of each run's position error and NEES.
     threads : int, optional
-        numba threads for the loop over robots, >= 1 (default: numba's, all cores).
+        Threads for the loop over robots, >= 1 (default: numba's thread count, all cores).
     overrides : sequence of mapping, optional
         One mapping of dotted keys per run (``{"controller.c1": 3.0}``), applied to the
         scenario for that run; its keys become columns of :meth:`BatchResult.to_pandas`.
@@ -381,18 +394,46 @@ def simulate_batch(
     k, metrics, diverged, position_error, nees = _outputs(scenario, n, keep_every)
     v0, w0 = scenario.initial.twist
     settings = (float(v0), float(w0), float(scenario.metrics.settling_tolerance), k)
-    previous = get_num_threads()
-    if threads is not None:
-        set_num_threads(int(threads))
-    try:
-        flags = features_of(inputs).union(features).arguments()
-        run_batch(*inputs, seeds, *flags, *settings, metrics, diverged, position_error, nees)
-    finally:
-        set_num_threads(previous)
+    if inputs.references.shape[0] == 0:
+        # Once for the whole batch, not once per thread.
+        inputs = inputs._replace(
+            references=reference_table(inputs.ref, inputs.sim.dt, inputs.sim.n_steps)
+        )
+    flags = features_of(inputs).union(features).arguments()
+    arguments = (*inputs, seeds, *flags, *settings, metrics, diverged, position_error, nees)
+    _run_in_threads(n, int(threads or get_num_threads()), arguments)
     t = np.arange(position_error.shape[1]) * k * inputs.sim.dt if k else None
     return BatchResult(
         scenario, seeds, metrics, diverged, t, position_error if k else None, nees if k else None
     )
+
+
+def _run_in_threads(n: int, threads: int, arguments: tuple) -> None:
+    """Run robots 0 to n - 1 with :func:`run_batch`, split into ``threads`` contiguous ranges
+    of (nearly) equal size, the first in this thread and each other in a thread of its own;
+    ``arguments`` are run_batch's after ``first, last``.  A robot's result does not depend on
+    the split."""
+    bounds = np.linspace(0, n, min(threads, n) + 1).round().astype(np.int64).tolist()
+    (first, last), *others = itertools.pairwise(bounds)
+    if not others:
+        run_batch(first, last, *arguments)
+        return
+    failed: list[BaseException] = []
+
+    def run(a: int, b: int) -> None:
+        try:
+            run_batch(a, b, *arguments)
+        except BaseException as exc:  # re-raised in the calling thread
+            failed.append(exc)
+
+    started = [threading.Thread(target=run, args=ab) for ab in others]
+    for thread in started:
+        thread.start()
+    run(first, last)
+    for thread in started:
+        thread.join()
+    if failed:
+        raise failed[0]
 
 
 def _outputs(scenario, n: int, keep_every: int | None):

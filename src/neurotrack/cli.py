@@ -670,7 +670,7 @@ Workers = Annotated[
         "--workers",
         min=1,
         help="Local worker processes. The default, 1, runs in this "
-        "process, with numba's threads on every core. Results do "
+        "process, with a thread on every core. Results do "
         "not depend on it.",
     ),
 ]

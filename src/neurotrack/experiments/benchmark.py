@@ -1110,7 +1110,7 @@ def run_benchmark(
     ----------
     plan : BenchmarkPlan
     workers : int, optional
-        Local worker processes (default 1: this process, numba's threads on every core).
+        Local worker processes (default 1: this process, a thread on every core).
     chunk : int
         Largest number of robots per task.
     cluster : str, optional
@@ -1118,7 +1118,7 @@ def run_benchmark(
     connect_timeout : float
         Seconds to wait for the scheduler.
     threads : int, optional
-        numba threads per task.
+        Threads per task.
     on_start : callable, optional
         Called with (controller label, its number of runs) as each controller starts.
     on_progress : callable, optional

@@ -75,7 +75,7 @@ def run_pieces(
     keep_every : int, optional
         Keep every k-th row of each run's position error and NEES.
     threads : int, optional
-        numba threads for each batch (default: all cores).
+        Threads for each batch (default: all cores).
     features : neurotrack.loop.LoopFeatures, optional
         The loop features of the whole command's scenarios, so that every task compiles the
         same loop (:func:`neurotrack.batch.loop_features`).
@@ -334,7 +334,7 @@ class Runner:
     connect_timeout : float
         Seconds to wait for the scheduler.
     threads : int, optional
-        numba threads per task.
+        Threads per task.
     """
 
     def __init__(

@@ -195,7 +195,7 @@ def run_montecarlo(
         Keep every k-th row of the position error and NEES (default: about
         :data:`KEPT_ROWS` rows, :func:`default_keep_every`).
     threads : int, optional
-        numba threads per task (default: all cores in this process, the cores shared
+        Threads per task (default: all cores in this process, the cores shared
         out over a pool's processes).
     on_progress : callable, optional
         Called with the number of robots of each finished task.

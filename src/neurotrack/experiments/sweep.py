@@ -726,7 +726,7 @@ def run_sweep(
         New, empty, or a directory of the same sweep (same :meth:`SweepPlan.manifest`),
         whose finished cells are kept and not run again.
     workers : int, optional
-        Local worker processes (default 1: this process, numba's threads spreading
+        Local worker processes (default 1: this process, threads spreading
         each batch over the cores).
     chunk : int
         Largest number of robots per task.
@@ -735,7 +735,7 @@ def run_sweep(
     connect_timeout : float
         Seconds to wait for the scheduler.
     threads : int, optional
-        numba threads per task.
+        Threads per task.
     on_start : callable, optional
         Called once with (cells to run, cells already finished, where they run).
     on_progress : callable, optional
