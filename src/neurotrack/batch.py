@@ -109,8 +109,8 @@ def _positive_int(name: str, value) -> int:
 
 
 # nogil, not parallel=True: the robots are split among Python threads
-# (:func:`_run_in_threads`). numba's parallel loop compiled the whole loop's code into its
-# kernel twice over (about 13 s of a cold `montecarlo`, against 3-4 s as a plain loop).
+# (:func:`_run_in_threads`). Lowering numba's parallel loop, whose kernel holds the whole
+# loop's code, took about 13 s of a cold `montecarlo`; this plain loop compiles in 3-4 s.
 @njit(cache=True, nogil=True, forceinline=False)
 def run_batch(
     first,
