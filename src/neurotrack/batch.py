@@ -158,9 +158,9 @@ def run_batch(
     robot, gains, ref, dist, sim, est, twist_sensor, pose_sensor, accel_std, z0, plant,
     actuator, schedule, wheels, references
         The fields of the :class:`neurotrack.loop.LoopInputs` shared by every robot (the
-        plant is the ideal one, which holds no state; the reference table is computed
-        once for all): a parallel loop cannot take a record of records, so its body builds
-        the record itself.
+        plant is the ideal one, which holds no state; the reference table is filled once
+        for the whole batch by :func:`simulate_batch`), passed field by field and built
+        into the record here, as numba's parallel loop needed them.
     seeds : ndarray of int64, shape (N,)
         Each robot's seed: its streams are seeded here (:func:`neurotrack.sensors.seed_noise`).
     replays : bool or None
@@ -182,9 +182,6 @@ def run_batch(
     """
     n_rows = sim.n_steps + 1
     n_kept = position_error.shape[1]
-    # The reference is the same for every robot: computed once, not once a robot.
-    if references.shape[0] == 0:
-        references = reference_table(ref, sim.dt, sim.n_steps)
     for i in range(first, last):
         inputs = LoopInputs(
             robot,
@@ -395,7 +392,7 @@ def simulate_batch(
     v0, w0 = scenario.initial.twist
     settings = (float(v0), float(w0), float(scenario.metrics.settling_tolerance), k)
     if inputs.references.shape[0] == 0:
-        # Once for the whole batch, not once per thread.
+        # The reference is the same for every robot: computed once for the whole batch.
         inputs = inputs._replace(
             references=reference_table(inputs.ref, inputs.sim.dt, inputs.sim.n_steps)
         )
